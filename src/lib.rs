@@ -1,0 +1,18 @@
+//! kneesim: a patient-specific multibody model of the tibiofemoral joint built from a
+//! segmented knee MRI.
+//!
+//! Data flow (see `docs/` and the README): a label map ([`imaging`]) becomes one surface mesh
+//! per structure ([`mesh`]), which together with the anatomy and mechanics sections form a
+//! model directory ([`model`]) that the rest of kneesim reads.
+//!
+//! Units inside the core: millimetres, newtons, seconds, radians. World coordinates are
+//! patient LPS (x towards the patient's left, y posterior, z superior), in millimetres.
+
+pub mod error;
+pub mod imaging;
+pub mod import;
+pub mod mesh;
+pub mod model;
+pub mod structures;
+
+pub use error::{Error, Result};

@@ -1,0 +1,107 @@
+//! Triangle surface meshes in world millimetres: reading and writing STL, OBJ and PLY
+//! ([`io`]), topology checks ([`topology`]), smoothing and remeshing ([`remesh`]).
+
+pub mod io;
+pub mod remesh;
+pub mod topology;
+
+use nalgebra::{Point3, Vector3};
+
+/// An indexed triangle mesh. Triangles are counter-clockwise seen from outside, so that
+/// `(b - a) × (c - a)` points outwards for a closed, outward-oriented surface.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TriMesh {
+    pub vertices: Vec<Point3<f64>>,
+    pub triangles: Vec<[u32; 3]>,
+}
+
+impl TriMesh {
+    pub fn new(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Self {
+        TriMesh { vertices, triangles }
+    }
+
+    /// The three corners of triangle `t`.
+    #[inline]
+    pub fn corners(&self, t: usize) -> [Point3<f64>; 3] {
+        self.triangles[t].map(|v| self.vertices[v as usize])
+    }
+
+    /// Non-normalised normal of triangle `t` (length = twice its area).
+    #[inline]
+    pub fn triangle_normal_scaled(&self, t: usize) -> Vector3<f64> {
+        let [a, b, c] = self.corners(t);
+        (b - a).cross(&(c - a))
+    }
+
+    /// Total surface area in mm².
+    pub fn area_mm2(&self) -> f64 {
+        (0..self.triangles.len())
+            .map(|t| 0.5 * self.triangle_normal_scaled(t).norm())
+            .sum()
+    }
+
+    /// Signed enclosed volume in mm³ (divergence theorem); positive for a closed,
+    /// outward-oriented surface.
+    pub fn signed_volume_mm3(&self) -> f64 {
+        (0..self.triangles.len())
+            .map(|t| {
+                let [a, b, c] = self.corners(t);
+                a.coords.dot(&b.coords.cross(&c.coords)) / 6.0
+            })
+            .sum()
+    }
+
+    /// Reverse the orientation of every triangle.
+    pub fn flip(&mut self) {
+        for t in &mut self.triangles {
+            t.swap(1, 2);
+        }
+    }
+
+    /// Area-weighted vertex normals, normalised (zero for isolated vertices).
+    pub fn vertex_normals(&self) -> Vec<Vector3<f64>> {
+        let mut normals = vec![Vector3::zeros(); self.vertices.len()];
+        for t in 0..self.triangles.len() {
+            let n = self.triangle_normal_scaled(t);
+            for &v in &self.triangles[t] {
+                normals[v as usize] += n;
+            }
+        }
+        for n in &mut normals {
+            let len = n.norm();
+            if len > 0.0 {
+                *n /= len;
+            }
+        }
+        normals
+    }
+
+    /// Axis-aligned bounds (min, max), or `None` for a mesh without vertices.
+    pub fn bounds(&self) -> Option<(Point3<f64>, Point3<f64>)> {
+        let first = *self.vertices.first()?;
+        Some(self.vertices.iter().fold((first, first), |(lo, hi), p| {
+            (lo.inf(p), hi.sup(p))
+        }))
+    }
+
+    /// Area-weighted centroid of the surface.
+    pub fn surface_centroid(&self) -> Point3<f64> {
+        let mut sum = Vector3::zeros();
+        let mut area = 0.0;
+        for t in 0..self.triangles.len() {
+            let [a, b, c] = self.corners(t);
+            let w = 0.5 * (b - a).cross(&(c - a)).norm();
+            sum += w * (a.coords + b.coords + c.coords) / 3.0;
+            area += w;
+        }
+        if area > 0.0 { Point3::from(sum / area) } else { Point3::origin() }
+    }
+
+    /// Apply `f` to every vertex (a rigid motion, a scaling, a mirror). A map with negative
+    /// determinant (a mirror) should be followed by [`TriMesh::flip`] to stay outward.
+    pub fn transform(&mut self, f: impl Fn(&Point3<f64>) -> Point3<f64>) {
+        for p in &mut self.vertices {
+            *p = f(p);
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Structures of the knee and which label values they carry.
