@@ -1,1 +1,290 @@
-//! Segmentation to model directory.
+//! Segmentation → model directory: one closed, remeshed surface per structure, the side,
+//! and `model.toml`.
+
+use crate::anatomy::side::detect_side;
+use crate::imaging::surface::{IsoSurfaceParams, LabelExtent, label_extents, label_isosurface};
+use crate::imaging::{LabelVolume, nrrd};
+use crate::mesh::remesh::{connected_components, isotropic_remesh, taubin_smooth, triangle_quality_stats};
+use crate::mesh::{TriMesh, topology};
+use crate::model::{KneeModel, ModelFile, SCHEMA_VERSION, Side, SourceInfo, StructureEntry};
+use crate::structures::{LabelMapping, Structure};
+use crate::{Error, Result};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// The embedded default knee: a real right knee segmented from a sagittal 3D DESS MRI
+/// (`assets/NOTICE.md`, MIT licence), compiled into the binary.
+pub const EMBEDDED_SEGMENTATION: &[u8] = include_bytes!("../assets/segmentation.nrrd");
+
+/// Name recorded for the embedded knee in `model.toml`.
+pub const EMBEDDED_NAME: &str = "embedded:dess-right-knee";
+
+/// Decode the embedded knee's label map.
+pub fn embedded_volume() -> Result<LabelVolume> {
+    nrrd::parse_nrrd(EMBEDDED_SEGMENTATION, None).map_err(|e| e.in_file("assets/segmentation.nrrd"))
+}
+
+/// How a structure's mask becomes its final mesh.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeshingParams {
+    pub iso: IsoSurfaceParams,
+    /// Target edge length of the isotropic remesh, mm.
+    pub target_edge_mm: f64,
+    pub taubin_iterations: usize,
+    pub remesh_iterations: usize,
+}
+
+impl MeshingParams {
+    /// Cartilage and menisci: σ = 0.5 mm keeps 1.5–3 mm thick sheets intact; edges of 0.8 mm
+    /// give ≈ 3.6 triangles/mm² (equilateral area √3/4·L²), above the 2.6 triangles/mm² at
+    /// which contact pressures converge (the foundation issue's requirement, after Fregly's
+    /// elastic-foundation convergence studies). Bones: σ = 0.8 mm, 1.5 mm edges.
+    pub fn for_structure(structure: Structure) -> Self {
+        if structure.is_thin() {
+            MeshingParams {
+                iso: IsoSurfaceParams { sigma_mm: 0.5, sample_mm: 0.0 },
+                target_edge_mm: 0.8,
+                taubin_iterations: 10,
+                remesh_iterations: 5,
+            }
+        } else {
+            MeshingParams {
+                iso: IsoSurfaceParams { sigma_mm: 0.8, sample_mm: 0.75 },
+                target_edge_mm: 1.5,
+                taubin_iterations: 10,
+                remesh_iterations: 5,
+            }
+        }
+    }
+}
+
+/// What the caller chooses.
+#[derive(Debug, Clone, Default)]
+pub struct ImportOptions {
+    pub labels: LabelMapping,
+    /// `None` detects the side from the anatomy.
+    pub side: Option<Side>,
+}
+
+/// One row of the import table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StructureRow {
+    pub structure: Structure,
+    pub label: i32,
+    pub voxels: usize,
+    pub voxel_volume_mm3: f64,
+    pub triangles: usize,
+    pub area_mm2: f64,
+    pub volume_mm3: f64,
+    pub mean_edge_mm: f64,
+    pub min_quality: f64,
+    pub topology: String,
+    pub closed_manifold_outward: bool,
+}
+
+impl StructureRow {
+    pub fn density_per_mm2(&self) -> f64 {
+        self.triangles as f64 / self.area_mm2
+    }
+    pub fn volume_error(&self) -> f64 {
+        self.volume_mm3 / self.voxel_volume_mm3 - 1.0
+    }
+}
+
+/// What the import did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportReport {
+    pub rows: Vec<StructureRow>,
+    pub missing_optional: Vec<Structure>,
+    pub side: Side,
+    /// How the side was decided.
+    pub side_method: String,
+    pub warnings: Vec<String>,
+    pub seconds: f64,
+}
+
+/// Build the model of a label map. `on_structure` is called as each structure finishes (for
+/// a progress bar), with the number of structures in all.
+pub fn build_model(
+    volume: &LabelVolume,
+    source_name: &str,
+    options: &ImportOptions,
+    on_structure: &(dyn Fn(Structure, usize) + Sync),
+) -> Result<(KneeModel, ImportReport)> {
+    let start = Instant::now();
+    volume.index_to_world.validate()?;
+    let extents = label_extents(volume);
+    let mapping = &options.labels;
+
+    // Which structures are present; a missing required one is an error naming all of them.
+    let mut present: Vec<(Structure, i32, LabelExtent)> = Vec::new();
+    let mut missing_required = Vec::new();
+    let mut missing_optional = Vec::new();
+    for structure in Structure::ALL {
+        match mapping.label(structure).and_then(|l| extents.get(&l).map(|e| (l, *e))) {
+            Some((label, extent)) => present.push((structure, label, extent)),
+            None if structure.is_required() => missing_required.push(match mapping.label(structure) {
+                Some(l) => format!("{structure} (label {l})"),
+                None => format!("{structure} (no label given)"),
+            }),
+            None => missing_optional.push(structure),
+        }
+    }
+    if !missing_required.is_empty() {
+        let found: Vec<String> = extents.keys().map(|l| l.to_string()).collect();
+        crate::bail!(
+            "label map lacks required structures: {} (labels present: {}; map them with --labels)",
+            missing_required.join(", "),
+            if found.is_empty() { "none".to_string() } else { found.join(", ") }
+        );
+    }
+
+    // Mesh every distinct label once (the two tibial plates may share one), in parallel.
+    let mut jobs: Vec<(Structure, i32, LabelExtent)> = present.clone();
+    jobs.dedup_by_key(|(_, label, _)| *label);
+    let total = jobs.len();
+    let meshed: Vec<(Structure, i32, Vec<TriMesh>)> = jobs
+        .par_iter()
+        .map(|&(structure, label, extent)| {
+            let params = MeshingParams::for_structure(structure);
+            let raw = label_isosurface(volume, label, &extent, &params.iso);
+            let keep = if mapping.tibial_cartilage_shared() && structure == Structure::MedialTibialCartilage {
+                2
+            } else {
+                1
+            };
+            let pieces = connected_components(&raw)
+                .into_iter()
+                .take(keep)
+                .map(|mut piece| {
+                    taubin_smooth(&mut piece, params.taubin_iterations, 0.5, -0.53);
+                    isotropic_remesh(&piece, params.target_edge_mm, params.remesh_iterations)
+                })
+                .collect();
+            on_structure(structure, total);
+            (structure, label, pieces)
+        })
+        .collect();
+
+    let mut meshes: BTreeMap<Structure, TriMesh> = BTreeMap::new();
+    let mut warnings = Vec::new();
+    for (structure, _label, mut pieces) in meshed {
+        if pieces.is_empty() {
+            crate::bail!("{structure}: the label's voxels gave no surface (too thin or too few voxels)");
+        }
+        if structure == Structure::MedialTibialCartilage && mapping.tibial_cartilage_shared() {
+            let lateral = split_tibial_plates(&mut pieces, &meshes)?;
+            meshes.insert(Structure::LateralTibialCartilage, lateral);
+        }
+        meshes.insert(structure, pieces.swap_remove(0));
+    }
+
+    let (side, side_method) = match options.side {
+        Some(side) => (side, "given by the user".to_string()),
+        None => match detect_side(&meshes) {
+            Some(d) => (d.side, format!("detected: {}", d.method)),
+            None => {
+                warnings.push(
+                    "side: no patella or fibula to tell anterior from posterior; assumed right (use --side)".into(),
+                );
+                (Side::Right, "assumed (no patella or fibula)".to_string())
+            }
+        },
+    };
+    if let (Some(given), Some(detected)) = (options.side, detect_side(&meshes))
+        && given != detected.side
+    {
+        warnings.push(format!(
+            "side: --side {} given, but the anatomy looks like a {} knee ({})",
+            given.name(),
+            detected.side.name(),
+            detected.method
+        ));
+    }
+
+    let voxel_mm3 = volume.index_to_world.voxel_volume_mm3();
+    let mut rows = Vec::new();
+    let mut structures = BTreeMap::new();
+    for (structure, label, extent) in &present {
+        let mesh = &meshes[structure];
+        let report = topology::check(mesh);
+        let quality = triangle_quality_stats(mesh);
+        let voxels = if mapping.tibial_cartilage_shared() && structure.is_cartilage() && !matches!(structure, Structure::FemoralCartilage | Structure::PatellarCartilage) {
+            // The shared label's voxels belong to both plates: no per-plate count.
+            0
+        } else {
+            extent.voxels
+        };
+        let row = StructureRow {
+            structure: *structure,
+            label: *label,
+            voxels,
+            voxel_volume_mm3: voxels as f64 * voxel_mm3,
+            triangles: mesh.triangles.len(),
+            area_mm2: mesh.area_mm2(),
+            volume_mm3: mesh.signed_volume_mm3(),
+            mean_edge_mm: quality.mean_edge_mm,
+            min_quality: quality.min_quality,
+            topology: report.summary(),
+            closed_manifold_outward: report.is_closed_manifold_outward(),
+        };
+        if !row.closed_manifold_outward {
+            warnings.push(format!("{structure}: mesh is not closed/manifold/outward: {}", row.topology));
+        }
+        structures.insert(
+            *structure,
+            StructureEntry {
+                mesh: structure.mesh_path(),
+                label: Some(*label),
+                triangles: row.triangles,
+                vertices: mesh.vertices.len(),
+                area_mm2: row.area_mm2,
+                volume_mm3: row.volume_mm3,
+                voxel_volume_mm3: (voxels > 0).then_some(row.voxel_volume_mm3),
+            },
+        );
+        rows.push(row);
+    }
+
+    let file = ModelFile {
+        schema_version: SCHEMA_VERSION,
+        name: source_name.to_string(),
+        side,
+        source: Some(SourceInfo {
+            segmentation: source_name.to_string(),
+            dims: Some(volume.dims),
+            spacing_mm: Some(volume.index_to_world.spacing_mm()),
+            labels: present.iter().map(|(s, l, _)| (s.name().to_string(), *l)).collect(),
+            kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
+        }),
+        structures,
+        landmarks: BTreeMap::new(),
+        ligaments: Vec::new(),
+        contact: Default::default(),
+    };
+    let report = ImportReport {
+        rows,
+        missing_optional,
+        side,
+        side_method,
+        warnings,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((KneeModel { file, meshes }, report))
+}
+
+/// Two plates from one shared label: the lateral plate is the one nearer the fibula.
+/// Leaves the medial plate in `pieces[0]` and returns the lateral one.
+fn split_tibial_plates(pieces: &mut Vec<TriMesh>, meshes: &BTreeMap<Structure, TriMesh>) -> Result<TriMesh> {
+    if pieces.len() < 2 {
+        crate::bail!("tibial cartilage: both plates share one label but form a single piece; give them separate labels");
+    }
+    let fibula = meshes.get(&Structure::Fibula).ok_or_else(|| {
+        Error::invalid("tibial cartilage: both plates share one label and there is no fibula to tell the lateral plate; give them separate labels")
+    })?;
+    let f = fibula.surface_centroid();
+    let d = |m: &TriMesh| (m.surface_centroid() - f).norm();
+    let lateral_index = if d(&pieces[0]) < d(&pieces[1]) { 0 } else { 1 };
+    Ok(pieces.remove(lateral_index))
+}

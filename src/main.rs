@@ -1,1 +1,199 @@
-fn main() {}
+//! The `kneesim` command line: thin; parses arguments and calls the library.
+
+use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use kneesim::import::{self, ImportOptions, ImportReport, EMBEDDED_NAME};
+use kneesim::imaging::read_label_map;
+use kneesim::model::{KneeModel, Side};
+use kneesim::structures::LabelMapping;
+use kneesim::{Error, Result};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Patient-specific tibiofemoral knee models from segmented MRI.
+///
+/// With no command, runs the main job on the embedded knee: imports it into
+/// `kneesim-out/model` and prints its structures.
+#[derive(Parser)]
+#[command(name = "kneesim", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build a model directory (model.toml + meshes/) from a label map (NRRD or NIfTI).
+    Import(ImportArgs),
+    /// Print a model directory's structures.
+    Info {
+        /// Model directory (default: import the embedded knee in memory).
+        #[arg(long)]
+        model: Option<PathBuf>,
+    },
+    /// Check mesh files (STL, OBJ, PLY): closed, manifold, outward-oriented.
+    CheckMesh {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+}
+
+#[derive(clap::Args)]
+struct ImportArgs {
+    /// Segmentation: .nrrd, .nhdr, .nii or .nii.gz (default: the embedded knee).
+    segmentation: Option<PathBuf>,
+    /// Output model directory.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Label overrides, e.g. `femur=5,tibia=6,fibula=none,tibial_cartilage=2`; unnamed
+    /// structures keep the embedded knee's labels (see `docs/model-format.md`).
+    #[arg(long)]
+    labels: Option<String>,
+    /// Which knee; `auto` detects it from the anatomy.
+    #[arg(long, value_enum, default_value_t = SideArg::Auto)]
+    side: SideArg,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SideArg {
+    Auto,
+    Right,
+    Left,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        None => main_job(),
+        Some(Command::Import(args)) => run_import(&args).map(|_| ()),
+        Some(Command::Info { model }) => info(model.as_deref()),
+        Some(Command::CheckMesh { files }) => check_meshes(&files),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("kneesim: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The main job on the embedded knee.
+fn main_job() -> Result<()> {
+    let out = PathBuf::from("kneesim-out").join("model");
+    let args = ImportArgs { segmentation: None, output: out.clone(), labels: None, side: SideArg::Auto };
+    run_import(&args)?;
+    Ok(())
+}
+
+fn run_import(args: &ImportArgs) -> Result<ImportReport> {
+    let (volume, name) = match &args.segmentation {
+        Some(path) => (read_label_map(path)?, path.display().to_string()),
+        None => (import::embedded_volume()?, EMBEDDED_NAME.to_string()),
+    };
+    let labels = match &args.labels {
+        Some(spec) => LabelMapping::default().with_overrides(spec)?,
+        None => LabelMapping::default(),
+    };
+    let options = ImportOptions {
+        labels,
+        side: match args.side {
+            SideArg::Auto => None,
+            SideArg::Right => Some(Side::Right),
+            SideArg::Left => Some(Side::Left),
+        },
+    };
+    let bar = progress_bar(10, "meshing structures");
+    let (model, report) = import::build_model(&volume, &name, &options, &|s, total| {
+        bar.set_length(total as u64);
+        bar.set_message(format!("{s} done"));
+        bar.inc(1);
+    })
+    .map_err(|e| match &args.segmentation {
+        Some(path) => e.in_file(path),
+        None => e,
+    })?;
+    bar.finish_and_clear();
+    model.save(&args.output)?;
+    print_import_report(&name, &report);
+    println!("model written to {}", args.output.display());
+    Ok(report)
+}
+
+/// A bar on a terminal, nothing otherwise.
+fn progress_bar(len: u64, message: &'static str) -> ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(len);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(message);
+    bar.enable_steady_tick(std::time::Duration::from_millis(100));
+    bar
+}
+
+fn print_import_report(name: &str, report: &ImportReport) {
+    println!("{name}: {} knee ({}), imported in {:.2} s", report.side.name(), report.side_method, report.seconds);
+    println!(
+        "{:<26} {:>5} {:>9} {:>10} {:>11} {:>11} {:>7} {:>8} {:>6}  topology",
+        "structure", "label", "triangles", "area_mm2", "volume_mm3", "voxels_mm3", "dvol_%", "tri/mm2", "edge"
+    );
+    for r in &report.rows {
+        let dvol = if r.voxels > 0 { format!("{:+.1}", 100.0 * r.volume_error()) } else { "-".into() };
+        println!(
+            "{:<26} {:>5} {:>9} {:>10.0} {:>11.0} {:>11.0} {:>7} {:>8.2} {:>6.2}  {}",
+            r.structure.name(),
+            r.label,
+            r.triangles,
+            r.area_mm2,
+            r.volume_mm3,
+            r.voxel_volume_mm3,
+            dvol,
+            r.density_per_mm2(),
+            r.mean_edge_mm,
+            r.topology
+        );
+    }
+    if !report.missing_optional.is_empty() {
+        let names: Vec<_> = report.missing_optional.iter().map(|s| s.name()).collect();
+        println!("not segmented (optional): {}", names.join(", "));
+    }
+    for w in &report.warnings {
+        eprintln!("kneesim: warning: {w}");
+    }
+}
+
+fn info(model: Option<&Path>) -> Result<()> {
+    let model = match model {
+        Some(dir) => KneeModel::load(dir)?,
+        None => {
+            let volume = import::embedded_volume()?;
+            import::build_model(&volume, EMBEDDED_NAME, &ImportOptions::default(), &|_, _| {})?.0
+        }
+    };
+    println!("{}: {} knee, schema {}", model.file.name, model.file.side.name(), model.file.schema_version);
+    println!("{:<26} {:>9} {:>10} {:>11}  mesh", "structure", "triangles", "area_mm2", "volume_mm3");
+    for (s, e) in &model.file.structures {
+        println!("{:<26} {:>9} {:>10.0} {:>11.0}  {}", s.name(), e.triangles, e.area_mm2, e.volume_mm3, e.mesh);
+    }
+    Ok(())
+}
+
+fn check_meshes(files: &[PathBuf]) -> Result<()> {
+    let mut bad = 0;
+    for path in files {
+        let mesh = kneesim::mesh::io::read_mesh(path)?;
+        let report = kneesim::mesh::topology::check(&mesh);
+        println!("{}: {} triangles, {}", path.display(), report.triangles, report.summary());
+        bad += (!report.is_closed_manifold_outward()) as usize;
+    }
+    if bad > 0 {
+        return Err(Error::invalid(format!("{bad} of {} meshes failed the check", files.len())));
+    }
+    Ok(())
+}

@@ -1,1 +1,483 @@
-//! Surface extraction from a label mask.
+//! From a label to a closed surface: crop, Gaussian-smooth the binary mask, extract the
+//! 0.5 iso-surface with marching tetrahedra, map to world millimetres.
+//!
+//! Marching tetrahedra on the Freudenthal (Kuhn) subdivision of the sampling grid is used
+//! rather than marching cubes because it has no ambiguous cases: with no sample exactly at
+//! the iso-value the result is always a closed 2-manifold (Doi & Koide 1991; Treece et al.
+//! 1999, "Regularised marching tetrahedra"). The mask is padded with empty voxels so that a
+//! structure cut by the field of view (the femoral and tibial shafts) is closed by a cap.
+
+use super::{IndexToWorld, LabelVolume};
+use crate::mesh::TriMesh;
+use nalgebra::{Point3, Vector3};
+use std::collections::{BTreeMap, HashMap};
+use std::hash::{BuildHasherDefault, Hasher};
+
+/// Inclusive voxel bounding box and voxel count of one label.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LabelExtent {
+    pub min: [usize; 3],
+    pub max: [usize; 3],
+    pub voxels: usize,
+}
+
+/// Bounding boxes and voxel counts of every non-zero label, in one pass over the volume.
+pub fn label_extents(volume: &LabelVolume) -> BTreeMap<i32, LabelExtent> {
+    let [nx, ny, _] = volume.dims;
+    let mut extents: BTreeMap<i32, LabelExtent> = BTreeMap::new();
+    // The previous voxel's label is usually the same: cache its entry to skip the map lookup.
+    let mut last: Option<(i32, LabelExtent)> = None;
+    for (n, &label) in volume.labels.iter().enumerate() {
+        if label == 0 {
+            continue;
+        }
+        let ijk = [n % nx, (n / nx) % ny, n / (nx * ny)];
+        let entry = match &mut last {
+            Some((l, e)) if *l == label => e,
+            _ => {
+                if let Some((l, e)) = last.take() {
+                    extents.insert(l, e);
+                }
+                let e = extents.remove(&label).unwrap_or(LabelExtent {
+                    min: ijk,
+                    max: ijk,
+                    voxels: 0,
+                });
+                last = Some((label, e));
+                &mut last.as_mut().expect("just set").1
+            }
+        };
+        for a in 0..3 {
+            entry.min[a] = entry.min[a].min(ijk[a]);
+            entry.max[a] = entry.max[a].max(ijk[a]);
+        }
+        entry.voxels += 1;
+    }
+    if let Some((l, e)) = last {
+        extents.insert(l, e);
+    }
+    extents
+}
+
+/// A scalar field sampled on a grid whose point `g` sits at voxel coordinate
+/// `origin_vox + g * step_vox` (componentwise).
+#[derive(Debug, Clone)]
+pub struct ScalarGrid {
+    pub dims: [usize; 3],
+    pub data: Vec<f32>,
+    pub origin_vox: [f64; 3],
+    pub step_vox: [f64; 3],
+}
+
+impl ScalarGrid {
+    #[inline]
+    fn at(&self, x: usize, y: usize, z: usize) -> f32 {
+        self.data[x + self.dims[0] * (y + self.dims[1] * z)]
+    }
+
+    /// Trilinear interpolation at a fractional grid coordinate, zero outside.
+    fn sample(&self, g: [f64; 3]) -> f32 {
+        let mut i0 = [0usize; 3];
+        let mut f = [0f64; 3];
+        for a in 0..3 {
+            if g[a] < 0.0 || g[a] > (self.dims[a] - 1) as f64 {
+                return 0.0;
+            }
+            let fl = g[a].floor().min((self.dims[a].max(2) - 2) as f64);
+            i0[a] = fl as usize;
+            f[a] = g[a] - fl;
+        }
+        let mut v = 0.0;
+        for corner in 0..8usize {
+            let mut w = 1.0;
+            let mut idx = [0usize; 3];
+            for a in 0..3 {
+                let bit = (corner >> a) & 1;
+                idx[a] = (i0[a] + bit).min(self.dims[a] - 1);
+                w *= if bit == 1 { f[a] } else { 1.0 - f[a] };
+            }
+            if w != 0.0 {
+                v += w * self.at(idx[0], idx[1], idx[2]) as f64;
+            }
+        }
+        v as f32
+    }
+}
+
+/// The binary mask of `label` cropped to `extent`, padded by `pad` empty voxels on every side.
+pub fn cropped_mask(
+    volume: &LabelVolume,
+    label: i32,
+    extent: &LabelExtent,
+    pad: [usize; 3],
+) -> ScalarGrid {
+    let dims = [0, 1, 2].map(|a| extent.max[a] - extent.min[a] + 1 + 2 * pad[a]);
+    let mut data = vec![0f32; dims[0] * dims[1] * dims[2]];
+    for k in extent.min[2]..=extent.max[2] {
+        for j in extent.min[1]..=extent.max[1] {
+            let gz = k - extent.min[2] + pad[2];
+            let gy = j - extent.min[1] + pad[1];
+            let row = dims[0] * (gy + dims[1] * gz);
+            let src = volume.index(0, j, k);
+            for i in extent.min[0]..=extent.max[0] {
+                if volume.labels[src + i] == label {
+                    data[row + i - extent.min[0] + pad[0]] = 1.0;
+                }
+            }
+        }
+    }
+    ScalarGrid {
+        dims,
+        data,
+        origin_vox: [0, 1, 2].map(|a| extent.min[a] as f64 - pad[a] as f64),
+        step_vox: [1.0; 3],
+    }
+}
+
+/// Normalised 1D Gaussian kernel of standard deviation `sigma` samples, radius ⌈3σ⌉.
+fn gaussian_kernel(sigma: f64) -> Vec<f32> {
+    let radius = (3.0 * sigma).ceil().max(1.0) as i64;
+    let w: Vec<f64> = (-radius..=radius)
+        .map(|x| (-0.5 * (x as f64 / sigma).powi(2)).exp())
+        .collect();
+    let sum: f64 = w.iter().sum();
+    w.iter().map(|v| (v / sum) as f32).collect()
+}
+
+/// Separable Gaussian blur with a per-axis σ in grid samples (σ ≤ 0 leaves that axis).
+/// Samples beyond the grid count as zero, as the padding around a mask is empty.
+pub fn gaussian_blur(grid: &mut ScalarGrid, sigma: [f64; 3]) {
+    let dims = grid.dims;
+    let strides = [1, dims[0], dims[0] * dims[1]];
+    let mut line = Vec::new();
+    for axis in 0..3 {
+        if sigma[axis] <= 0.0 || dims[axis] < 2 {
+            continue;
+        }
+        let kernel = gaussian_kernel(sigma[axis]);
+        let r = (kernel.len() / 2) as isize;
+        let n = dims[axis];
+        let (a1, a2) = match axis {
+            0 => (1, 2),
+            1 => (0, 2),
+            _ => (0, 1),
+        };
+        for u in 0..dims[a1] {
+            for v in 0..dims[a2] {
+                let base = u * strides[a1] + v * strides[a2];
+                line.clear();
+                line.extend((0..n).map(|t| grid.data[base + t * strides[axis]]));
+                if line.iter().all(|&x| x == 0.0) {
+                    continue;
+                }
+                for t in 0..n as isize {
+                    let lo = (t - r).max(0);
+                    let hi = (t + r).min(n as isize - 1);
+                    let mut acc = 0f32;
+                    for s in lo..=hi {
+                        acc += kernel[(s - t + r) as usize] * line[s as usize];
+                    }
+                    grid.data[base + t as usize * strides[axis]] = acc;
+                }
+            }
+        }
+    }
+}
+
+/// Resample `grid` with a step of `step` of its own samples along each axis (trilinear).
+pub fn resample(grid: &ScalarGrid, step: [f64; 3]) -> ScalarGrid {
+    if step == [1.0; 3] {
+        return grid.clone();
+    }
+    let dims = [0, 1, 2].map(|a| ((grid.dims[a] - 1) as f64 / step[a]).floor() as usize + 1);
+    let mut data = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
+    for z in 0..dims[2] {
+        for y in 0..dims[1] {
+            for x in 0..dims[0] {
+                data.push(grid.sample([x as f64 * step[0], y as f64 * step[1], z as f64 * step[2]]));
+            }
+        }
+    }
+    ScalarGrid {
+        dims,
+        data,
+        origin_vox: grid.origin_vox,
+        step_vox: [0, 1, 2].map(|a| grid.step_vox[a] * step[a]),
+    }
+}
+
+/// A small multiplicative hasher for integer keys (FxHash's constant); the edge map is hot.
+#[derive(Default)]
+struct IntHasher(u64);
+impl Hasher for IntHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.write_u64(b as u64);
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+/// The six tetrahedra of the Kuhn subdivision of a cube, as corner bit masks (bit 0 = +x,
+/// bit 1 = +y, bit 2 = +z): each follows one monotone path from corner 0 to corner 7, so
+/// neighbouring cubes split their shared faces along the same diagonal.
+const KUHN_TETS: [[u8; 4]; 6] = [
+    [0, 1, 3, 7],
+    [0, 1, 5, 7],
+    [0, 2, 3, 7],
+    [0, 2, 6, 7],
+    [0, 4, 5, 7],
+    [0, 4, 6, 7],
+];
+
+/// Iso-surface of `grid` at `iso` by marching tetrahedra, in voxel coordinates
+/// (`origin_vox + g * step_vox`). Inside is `value > iso`; triangles are oriented with their
+/// normals towards decreasing values (outwards for a mask). Interpolation parameters are
+/// clamped to [1e-3, 1 − 1e-3] so that no two vertices coincide.
+pub fn marching_tetrahedra(grid: &ScalarGrid, iso: f32) -> TriMesh {
+    let [nx, ny, nz] = grid.dims;
+    let mut vertices: Vec<Point3<f64>> = Vec::new();
+    let mut triangles: Vec<[u32; 3]> = Vec::new();
+    let mut edge_vertex: HashMap<u64, u32, BuildHasherDefault<IntHasher>> = HashMap::default();
+    if nx < 2 || ny < 2 || nz < 2 {
+        return TriMesh::default();
+    }
+    let lin = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
+    let corner_offset = |c: u8| [(c & 1) as usize, ((c >> 1) & 1) as usize, ((c >> 2) & 1) as usize];
+    let to_vox = |g: [f64; 3]| {
+        Point3::new(
+            grid.origin_vox[0] + g[0] * grid.step_vox[0],
+            grid.origin_vox[1] + g[1] * grid.step_vox[1],
+            grid.origin_vox[2] + g[2] * grid.step_vox[2],
+        )
+    };
+    for z in 0..nz - 1 {
+        for y in 0..ny - 1 {
+            for x in 0..nx - 1 {
+                let mut values = [0f32; 8];
+                let mut inside_count = 0;
+                for (c, v) in values.iter_mut().enumerate() {
+                    let o = corner_offset(c as u8);
+                    *v = grid.at(x + o[0], y + o[1], z + o[2]);
+                    inside_count += (*v > iso) as usize;
+                }
+                if inside_count == 0 || inside_count == 8 {
+                    continue;
+                }
+                for tet in KUHN_TETS {
+                    let inside: Vec<u8> = tet.iter().copied().filter(|&c| values[c as usize] > iso).collect();
+                    let outside: Vec<u8> = tet.iter().copied().filter(|&c| values[c as usize] <= iso).collect();
+                    if inside.is_empty() || outside.is_empty() {
+                        continue;
+                    }
+                    // One vertex per cut edge, shared between all tetrahedra that hold the edge:
+                    // an edge joins corner p to corner q ⊃ p, keyed by p's grid point and q−p.
+                    let mut cut = |a: u8, b: u8| -> u32 {
+                        let (p, q) = if a & b == a { (a, b) } else { (b, a) };
+                        let po = corner_offset(p);
+                        let key = lin(x + po[0], y + po[1], z + po[2]) as u64 * 7 + (q ^ p) as u64 - 1;
+                        *edge_vertex.entry(key).or_insert_with(|| {
+                            let (va, vb) = (values[a as usize], values[b as usize]);
+                            let t = ((iso - va) / (vb - va)).clamp(1e-3, 1.0 - 1e-3) as f64;
+                            let (oa, ob) = (corner_offset(a), corner_offset(b));
+                            let g = [0, 1, 2].map(|i| {
+                                let ga = [x, y, z][i] as f64 + oa[i] as f64;
+                                let gb = [x, y, z][i] as f64 + ob[i] as f64;
+                                ga + t * (gb - ga)
+                            });
+                            vertices.push(to_vox(g));
+                            (vertices.len() - 1) as u32
+                        })
+                    };
+                    let tris: Vec<[u32; 3]> = match (inside.len(), outside.len()) {
+                        (1, 3) => vec![[
+                            cut(inside[0], outside[0]),
+                            cut(inside[0], outside[1]),
+                            cut(inside[0], outside[2]),
+                        ]],
+                        (3, 1) => vec![[
+                            cut(outside[0], inside[0]),
+                            cut(outside[0], inside[1]),
+                            cut(outside[0], inside[2]),
+                        ]],
+                        _ => {
+                            let (i1, i2, o1, o2) = (inside[0], inside[1], outside[0], outside[1]);
+                            let (a, b, c, d) = (cut(i1, o1), cut(i1, o2), cut(i2, o2), cut(i2, o1));
+                            vec![[a, b, c], [a, c, d]]
+                        }
+                    };
+                    // Orient towards the outside corners: the triangle's plane separates the
+                    // inside corners from the outside ones, so the sign test is exact.
+                    let centroid = |cs: &[u8]| {
+                        cs.iter().fold(Vector3::zeros(), |s: Vector3<f64>, &c| {
+                            let o = corner_offset(c);
+                            s + Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64)
+                        }) / cs.len() as f64
+                    };
+                    let towards_out = centroid(&outside) - centroid(&inside);
+                    let towards_out = towards_out.component_mul(&Vector3::from(grid.step_vox));
+                    for mut t in tris {
+                        let [p0, p1, p2] = t.map(|v| vertices[v as usize]);
+                        if (p1 - p0).cross(&(p2 - p0)).dot(&towards_out) < 0.0 {
+                            t.swap(1, 2);
+                        }
+                        triangles.push(t);
+                    }
+                }
+            }
+        }
+    }
+    TriMesh::new(vertices, triangles)
+}
+
+/// Map a mesh from voxel coordinates to world millimetres, keeping it outward-oriented when
+/// the index-to-world map is left-handed (a mirror flips every triangle's orientation).
+pub fn voxel_mesh_to_world(mut mesh: TriMesh, map: &IndexToWorld) -> TriMesh {
+    mesh.transform(|p| map.apply(p.coords));
+    if !map.is_right_handed() {
+        mesh.flip();
+    }
+    mesh
+}
+
+/// How one structure's mask is turned into a surface.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IsoSurfaceParams {
+    /// Gaussian σ in world mm applied to the binary mask before the 0.5 iso-surface.
+    pub sigma_mm: f64,
+    /// Spacing of the iso-surface sampling grid in mm (never finer than the voxels).
+    pub sample_mm: f64,
+}
+
+/// The iso-surface of one label's smoothed mask in world mm (all its pieces; empty when the
+/// label has no voxels). Voxel axes are smoothed with σ/spacing samples each, so anisotropic
+/// voxels get the same world-space smoothing along every axis.
+pub fn label_isosurface(
+    volume: &LabelVolume,
+    label: i32,
+    extent: &LabelExtent,
+    params: &IsoSurfaceParams,
+) -> TriMesh {
+    let spacing = volume.index_to_world.spacing_mm();
+    let sigma_vox = spacing.map(|s| params.sigma_mm / s);
+    // Room for the blur's tail plus one empty sample so the surface closes.
+    let pad = sigma_vox.map(|s| (3.0 * s).ceil() as usize + 2);
+    let mut grid = cropped_mask(volume, label, extent, pad);
+    gaussian_blur(&mut grid, sigma_vox);
+    let step = spacing.map(|s| (params.sample_mm / s).max(1.0));
+    let grid = resample(&grid, step);
+    voxel_mesh_to_world(marching_tetrahedra(&grid, 0.5), &volume.index_to_world)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix3;
+
+    /// A voxelised ball of radius `r_mm` on a grid with the given map.
+    fn ball(map: IndexToWorld, dims: [usize; 3], centre: Point3<f64>, r_mm: f64) -> LabelVolume {
+        let mut labels = vec![0; dims[0] * dims[1] * dims[2]];
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    let p = map.apply(Vector3::new(i as f64, j as f64, k as f64));
+                    if (p - centre).norm() <= r_mm {
+                        labels[i + dims[0] * (j + dims[1] * k)] = 3;
+                    }
+                }
+            }
+        }
+        LabelVolume { dims, labels, index_to_world: map }
+    }
+
+    fn edge_uses(mesh: &TriMesh) -> HashMap<(u32, u32), i32> {
+        // +1 for a→b with a<b, −1 for the reverse: a closed, consistently oriented surface
+        // uses every edge exactly once each way.
+        let mut uses = HashMap::new();
+        for t in &mesh.triangles {
+            for e in 0..3 {
+                let (a, b) = (t[e], t[(e + 1) % 3]);
+                let key = (a.min(b), a.max(b));
+                let entry = uses.entry(key).or_insert((0, 0));
+                if a < b { entry.0 += 1 } else { entry.1 += 1 }
+            }
+        }
+        uses.into_iter().map(|(k, (f, r))| (k, if f == 1 && r == 1 { 0 } else { 1 })).collect()
+    }
+
+    #[test]
+    fn kernel_is_normalised_and_symmetric() {
+        let k = gaussian_kernel(1.7);
+        assert_eq!(k.len(), 2 * 6 + 1);
+        assert!((k.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+        assert_eq!(k[0], k[k.len() - 1]);
+    }
+
+    #[test]
+    fn blur_conserves_mass_away_from_the_edges() {
+        let mut g = ScalarGrid {
+            dims: [21, 21, 21],
+            data: vec![0.0; 21 * 21 * 21],
+            origin_vox: [0.0; 3],
+            step_vox: [1.0; 3],
+        };
+        g.data[10 + 21 * (10 + 21 * 10)] = 1.0;
+        gaussian_blur(&mut g, [1.0, 2.0, 0.5]);
+        let mass: f32 = g.data.iter().sum();
+        assert!((mass - 1.0).abs() < 1e-5, "mass {mass}");
+    }
+
+    #[test]
+    fn ball_surface_is_closed_with_the_voxel_volume() {
+        // Oblique, anisotropic, left-handed voxels like a real sagittal MRI.
+        let rot = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 0.9);
+        let dirs = rot.matrix() * Matrix3::from_diagonal(&Vector3::new(0.4, 0.45, -0.7));
+        let map = IndexToWorld { origin: Vector3::new(-20.0, -20.0, -20.0), directions: dirs };
+        // Centre the ball inside the grid.
+        let dims = [100, 100, 70];
+        let centre = map.apply(Vector3::new(50.0, 50.0, 35.0));
+        let vol = ball(map, dims, centre, 12.0);
+        let extent = label_extents(&vol)[&3];
+        let voxel_volume = extent.voxels as f64 * map.voxel_volume_mm3();
+        for params in [
+            IsoSurfaceParams { sigma_mm: 0.5, sample_mm: 0.0 },
+            IsoSurfaceParams { sigma_mm: 0.8, sample_mm: 1.0 },
+        ] {
+            let mesh = label_isosurface(&vol, 3, &extent, &params);
+            assert!(edge_uses(&mesh).values().all(|&bad| bad == 0), "open or inconsistent edges");
+            let v = mesh.signed_volume_mm3();
+            assert!(v > 0.0, "outward orientation");
+            let exact = 4.0 / 3.0 * std::f64::consts::PI * 12f64.powi(3);
+            assert!((v - voxel_volume).abs() / voxel_volume < 0.02, "{params:?}: {v} vs voxels {voxel_volume}");
+            assert!((v - exact).abs() / exact < 0.03, "{params:?}: {v} vs ball {exact}");
+        }
+    }
+
+    #[test]
+    fn a_mask_cut_by_the_volume_edge_is_capped() {
+        let map = IndexToWorld { origin: Vector3::zeros(), directions: Matrix3::identity() };
+        let dims = [10, 10, 10];
+        let mut labels = vec![0; 1000];
+        // A 4×4×10 column touching both ends of the volume along k.
+        for k in 0..10 {
+            for j in 3..7 {
+                for i in 3..7 {
+                    labels[i + 10 * (j + 10 * k)] = 1;
+                }
+            }
+        }
+        let vol = LabelVolume { dims, labels, index_to_world: map };
+        let extent = label_extents(&vol)[&1];
+        assert_eq!(extent.min, [3, 3, 0]);
+        assert_eq!(extent.max, [6, 6, 9]);
+        assert_eq!(extent.voxels, 160);
+        let mesh = label_isosurface(&vol, 1, &extent, &IsoSurfaceParams { sigma_mm: 0.0, sample_mm: 0.0 });
+        assert!(edge_uses(&mesh).values().all(|&bad| bad == 0));
+        assert!(mesh.signed_volume_mm3() > 0.0);
+    }
+}

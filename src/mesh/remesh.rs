@@ -21,3 +21,16 @@ pub fn isotropic_remesh(mesh: &TriMesh, target_edge_mm: f64, iterations: usize) 
 pub fn connected_components(mesh: &TriMesh) -> Vec<TriMesh> {
     vec![mesh.clone()]
 }
+
+/// Triangle shape statistics. Quality = 4√3·area / Σ edge² (1 for equilateral).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct QualityStats {
+    pub min_quality: f64,
+    pub mean_quality: f64,
+    pub mean_edge_mm: f64,
+}
+
+pub fn triangle_quality_stats(mesh: &TriMesh) -> QualityStats {
+    let _ = mesh;
+    QualityStats::default()
+}

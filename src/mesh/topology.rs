@@ -44,3 +44,10 @@ pub fn check(mesh: &TriMesh) -> TopologyReport {
     let _ = mesh;
     TopologyReport::default()
 }
+
+impl TopologyReport {
+    /// One line: "closed, manifold, outward" or what is wrong.
+    pub fn summary(&self) -> String {
+        String::from("unchecked")
+    }
+}

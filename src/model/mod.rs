@@ -1,1 +1,389 @@
-//! The model directory.
+//! The model directory: `model.toml` plus `meshes/`, the one format the rest of kneesim
+//! reads. Every field is documented in `docs/model-format.md`; keep the two in step.
+
+use crate::mesh::{TriMesh, io as mesh_io};
+use crate::structures::Structure;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Version of the `model.toml` schema this build writes and reads.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Name of the model file inside a model directory.
+pub const MODEL_FILE: &str = "model.toml";
+
+/// Which knee: decides the sign conventions of the anatomical frames (X lateral on a right
+/// knee, medial on a left knee; paper §2.1.1 with Grood & Suntay 1983).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    Right,
+    Left,
+}
+
+impl Side {
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Right => "right",
+            Side::Left => "left",
+        }
+    }
+}
+
+/// Where the model came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceInfo {
+    /// The segmentation's file name (`embedded:dess-right-knee` for the built-in knee), or
+    /// `meshes` when the model was assembled from mesh files.
+    pub segmentation: String,
+    /// Label-map size in voxels, when built from one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dims: Option<[usize; 3]>,
+    /// Voxel spacing along the three index axes, mm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spacing_mm: Option<[f64; 3]>,
+    /// The label mapping used, structure name → label value.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub labels: BTreeMap<String, i32>,
+    /// kneesim version that wrote the model.
+    #[serde(default)]
+    pub kneesim_version: String,
+}
+
+/// One structure's mesh and its measured size.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StructureEntry {
+    /// Mesh file relative to the model directory (STL, OBJ or PLY).
+    pub mesh: String,
+    /// Label value it was extracted from, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label: Option<i32>,
+    pub triangles: usize,
+    pub vertices: usize,
+    pub area_mm2: f64,
+    pub volume_mm3: f64,
+    /// Voxel count × voxel volume of its label, when built from a label map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub voxel_volume_mm3: Option<f64>,
+}
+
+/// Who set a landmark or an attachment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PointSource {
+    Automatic,
+    User,
+}
+
+/// A named anatomical point in world mm (e.g. `Lepi`, `Otib`; paper §2.1.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Landmark {
+    pub position_mm: [f64; 3],
+    pub source: PointSource,
+}
+
+/// The rigid body a ligament attachment moves with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Body {
+    Femur,
+    Tibia,
+    /// Moves with the tibia (tibia and fibula are one rigid body, paper §2.1).
+    Fibula,
+}
+
+/// One point of a ligament's path.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Attachment {
+    pub body: Body,
+    /// World mm in the model's (MRI) pose.
+    pub position_mm: [f64; 3],
+    #[serde(default = "automatic")]
+    pub source: PointSource,
+}
+
+fn automatic() -> PointSource {
+    PointSource::Automatic
+}
+
+/// A tensile element: a path of attachment points (first on the femur, last on the tibia or
+/// fibula; straight between them for now) and its force–elongation parameters (paper §2.3.1,
+/// Eq. 1–3). The list is open: any number of bundles with any names.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ligament {
+    pub name: String,
+    pub path: Vec<Attachment>,
+    /// Linear stiffness k in newtons per unit strain (K_L = k / L0).
+    pub stiffness_n_per_strain: f64,
+    /// Strain at full extension, ε_ref: L0 = L_e / (1 + ε_ref) (paper Eq. 3).
+    pub reference_strain: f64,
+    /// Strain 2ε1 where the quadratic toe region meets the linear region (Blankevoort 1991).
+    #[serde(default = "default_transition_strain")]
+    pub transition_strain: f64,
+    /// A disabled ligament is kept in the file but carries no force (e.g. a rupture).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub enabled: bool,
+}
+
+/// Blankevoort et al. 1991: the toe region ends at a strain of 2ε1 = 0.06.
+fn default_transition_strain() -> f64 {
+    0.06
+}
+fn yes() -> bool {
+    true
+}
+fn is_true(b: &bool) -> bool {
+    *b
+}
+
+/// Which cartilage contact law is used (paper §2.3.2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContactLaw {
+    /// The paper's impact law per contact patch, Eq. 4.
+    #[default]
+    Impact,
+    /// Elastic foundation, pressure K·d/h per triangle (Bei & Fregly 2004).
+    ElasticFoundation,
+}
+
+/// Cartilage contact parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactParameters {
+    pub law: ContactLaw,
+    /// k of the impact law, N/mm^p (paper §2.3.2: 500 N/mm^1.5).
+    pub stiffness_n_per_mm_p: f64,
+    /// p of the impact law (paper §2.3.2: 1.5).
+    pub exponent: f64,
+    /// C of the impact law in N·s/mm (paper §2.3.2: 5 kg/s = 0.005 N·s/mm).
+    pub damping_n_s_per_mm: f64,
+    /// δc, the penetration at which damping is full (paper §2.3.2: 0.01 mm).
+    pub full_damping_depth_mm: f64,
+    /// Cartilage Young's modulus for the elastic foundation, MPa (Bei & Fregly 2004: 10 MPa).
+    pub youngs_modulus_mpa: f64,
+    /// Cartilage Poisson's ratio for the elastic foundation (Bei & Fregly 2004: 0.45).
+    pub poisson_ratio: f64,
+}
+
+impl Default for ContactParameters {
+    fn default() -> Self {
+        ContactParameters {
+            law: ContactLaw::Impact,
+            stiffness_n_per_mm_p: 500.0,
+            exponent: 1.5,
+            damping_n_s_per_mm: 0.005,
+            full_damping_depth_mm: 0.01,
+            youngs_modulus_mpa: 10.0,
+            poisson_ratio: 0.45,
+        }
+    }
+}
+
+/// The contents of `model.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    pub schema_version: u32,
+    #[serde(default)]
+    pub name: String,
+    pub side: Side,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<SourceInfo>,
+    pub structures: BTreeMap<Structure, StructureEntry>,
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub landmarks: BTreeMap<String, Landmark>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ligaments: Vec<Ligament>,
+    #[serde(default)]
+    pub contact: ContactParameters,
+}
+
+impl ModelFile {
+    /// Parse `model.toml` text and check it: schema version, required structures, finite
+    /// numbers, unique ligament names.
+    pub fn parse(text: &str) -> Result<Self> {
+        let model: ModelFile = toml::from_str(text).map_err(|e| {
+            // toml's messages span several lines (with a source excerpt): keep one.
+            let msg = e.message().to_string();
+            let at = e
+                .span()
+                .map(|s| {
+                    let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
+                    format!("line {line}: ")
+                })
+                .unwrap_or_default();
+            Error::invalid(format!("{at}{msg}"))
+        })?;
+        model.validate()?;
+        Ok(model)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a ModelFile always serialises")
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.schema_version == 0 || self.schema_version > SCHEMA_VERSION {
+            crate::bail!(
+                "schema_version {} is not supported (this kneesim reads 1..={SCHEMA_VERSION})",
+                self.schema_version
+            );
+        }
+        let missing: Vec<_> = Structure::ALL
+            .into_iter()
+            .filter(|s| s.is_required() && !self.structures.contains_key(s))
+            .map(|s| s.name())
+            .collect();
+        if !missing.is_empty() {
+            crate::bail!("missing required structures: {}", missing.join(", "));
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for lig in &self.ligaments {
+            if !names.insert(lig.name.as_str()) {
+                crate::bail!("ligament '{}' is listed twice", lig.name);
+            }
+            if lig.path.len() < 2 {
+                crate::bail!("ligament '{}' needs at least two attachment points", lig.name);
+            }
+            let numbers = [lig.stiffness_n_per_strain, lig.reference_strain, lig.transition_strain];
+            let points = lig.path.iter().flat_map(|a| a.position_mm);
+            if !numbers.iter().copied().chain(points).all(f64::is_finite) {
+                crate::bail!("ligament '{}' has a non-finite parameter or point", lig.name);
+            }
+            if lig.stiffness_n_per_strain < 0.0 || lig.transition_strain <= 0.0 || lig.reference_strain <= -1.0 {
+                crate::bail!(
+                    "ligament '{}': stiffness must be ≥ 0, transition strain > 0, reference strain > −1",
+                    lig.name
+                );
+            }
+        }
+        for (name, lm) in &self.landmarks {
+            if !lm.position_mm.iter().all(|v| v.is_finite()) {
+                crate::bail!("landmark '{name}' has a non-finite coordinate");
+            }
+        }
+        let c = &self.contact;
+        let contact = [c.stiffness_n_per_mm_p, c.exponent, c.damping_n_s_per_mm, c.full_damping_depth_mm, c.youngs_modulus_mpa, c.poisson_ratio];
+        if !contact.iter().all(|v| v.is_finite() && *v >= 0.0) || c.poisson_ratio >= 0.5 {
+            crate::bail!("[contact]: parameters must be finite and ≥ 0, with poisson_ratio < 0.5");
+        }
+        Ok(())
+    }
+}
+
+/// A model directory in memory: its `model.toml` and the meshes it names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KneeModel {
+    pub file: ModelFile,
+    pub meshes: BTreeMap<Structure, TriMesh>,
+}
+
+impl KneeModel {
+    /// Mesh of a structure, if the model has it.
+    pub fn mesh(&self, structure: Structure) -> Option<&TriMesh> {
+        self.meshes.get(&structure)
+    }
+
+    /// Read a model directory. Errors name the file at fault.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let toml_path = dir.join(MODEL_FILE);
+        if !dir.is_dir() {
+            return Err(Error::file(dir, "not a model directory (no such directory)"));
+        }
+        let text = std::fs::read_to_string(&toml_path).map_err(|e| Error::io(&toml_path, e))?;
+        let file = ModelFile::parse(&text).map_err(|e| e.in_file(&toml_path))?;
+        let mut meshes = BTreeMap::new();
+        for (&structure, entry) in &file.structures {
+            let path = dir.join(&entry.mesh);
+            let mesh = mesh_io::read_mesh(&path)?;
+            meshes.insert(structure, mesh);
+        }
+        Ok(KneeModel { file, meshes })
+    }
+
+    /// Write the model into `dir` (created or replaced as a whole; see
+    /// [`write_directory_atomically`]). Mesh statistics in `model.toml` are refreshed from
+    /// the meshes.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        let mut file = self.file.clone();
+        for (structure, mesh) in &self.meshes {
+            let entry = file.structures.get_mut(structure).ok_or_else(|| {
+                Error::invalid(format!("mesh for {structure} has no entry in model.toml"))
+            })?;
+            entry.triangles = mesh.triangles.len();
+            entry.vertices = mesh.vertices.len();
+            entry.area_mm2 = mesh.area_mm2();
+            entry.volume_mm3 = mesh.signed_volume_mm3();
+        }
+        write_directory_atomically(dir, |tmp| {
+            std::fs::create_dir_all(tmp.join("meshes")).map_err(|e| Error::io(tmp, e))?;
+            for (structure, mesh) in &self.meshes {
+                let rel = &file.structures[structure].mesh;
+                let path = tmp.join(rel);
+                if let Some(parent) = path.parent() {
+                    std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+                }
+                mesh_io::write_mesh(mesh, &path)?;
+            }
+            let toml_path = tmp.join(MODEL_FILE);
+            std::fs::write(&toml_path, file.to_toml()).map_err(|e| Error::io(&toml_path, e))
+        })
+    }
+}
+
+/// Build a directory's contents in a temporary sibling directory and move it into place only
+/// when `fill` succeeds, so a failure leaves nothing half-written. An existing `dir` is
+/// replaced if it is empty or holds a `model.toml` (an earlier kneesim output); any other
+/// existing directory is refused rather than deleted.
+pub fn write_directory_atomically(dir: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(Error::file(dir, "exists and is not a directory"));
+        }
+        let empty = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.next().is_none();
+        if !empty && !dir.join(MODEL_FILE).exists() && !dir.join(OUTPUT_MARKER).exists() {
+            return Err(Error::file(
+                dir,
+                "exists and is not a kneesim output directory; refusing to replace it",
+            ));
+        }
+    }
+    std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!(".{name}.tmp-"))
+        .tempdir_in(&parent)
+        .map_err(|e| Error::io(&parent, e))?;
+    fill(tmp.path())?;
+    let tmp_path = tmp.keep();
+    if dir.exists() {
+        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+        std::fs::rename(dir, &old).map_err(|e| Error::io(dir, e))?;
+        if let Err(e) = std::fs::rename(&tmp_path, dir) {
+            let _ = std::fs::rename(&old, dir);
+            let _ = std::fs::remove_dir_all(&tmp_path);
+            return Err(Error::io(dir, e));
+        }
+        let _ = std::fs::remove_dir_all(&old);
+    } else if let Err(e) = std::fs::rename(&tmp_path, dir) {
+        let _ = std::fs::remove_dir_all(&tmp_path);
+        return Err(Error::io(dir, e));
+    }
+    Ok(())
+}
+
+/// A file kneesim writes into every output directory that is not a model directory, so
+/// that re-running a command may replace it.
+pub const OUTPUT_MARKER: &str = ".kneesim-output";
