@@ -1,0 +1,134 @@
+//! The command line on bad input: one line naming the file and the problem, a non-zero
+//! exit, no panic, and no output directory left behind.
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn kneesim(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_kneesim"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("kneesim runs")
+}
+
+/// Fails cleanly: exit 1, one stderr line naming `needle_file` and containing `needle`.
+fn assert_clean_failure(out: &Output, needle_file: &str, needle: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "exit code; stderr: {stderr}");
+    let lines: Vec<_> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one line: {stderr}");
+    assert!(lines[0].contains(needle_file), "names {needle_file}: {stderr}");
+    assert!(lines[0].contains(needle), "says '{needle}': {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+fn gzip(bytes: &[u8]) -> Vec<u8> {
+    let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+    enc.write_all(bytes).unwrap();
+    enc.finish().unwrap()
+}
+
+fn nrrd_header(kind: &str, sizes: &str, encoding: &str) -> String {
+    format!(
+        "NRRD0004\ntype: {kind}\ndimension: 3\nspace: left-posterior-superior\nsizes: {sizes}\n\
+         space directions: (1,0,0) (0,1,0) (0,0,1)\nkinds: domain domain domain\nendian: little\n\
+         encoding: {encoding}\nspace origin: (0,0,0)\n\n"
+    )
+}
+
+#[test]
+fn help_works_for_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    for args in [vec!["--help"], vec!["import", "--help"], vec!["info", "--help"], vec!["check-mesh", "--help"]] {
+        let out = kneesim(&args, dir.path());
+        assert!(out.status.success(), "{args:?}");
+        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"), "{args:?}");
+    }
+}
+
+#[test]
+fn bad_label_maps_fail_cleanly_and_leave_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // Truncated gzip stream.
+    let mut data = nrrd_header("uchar", "4 4 4", "gzip").into_bytes();
+    let z = gzip(&[5u8; 64]);
+    data.extend_from_slice(&z[..z.len() / 2]);
+    std::fs::write(d.join("truncated.nrrd"), &data).unwrap();
+    // Sizes that the data does not fill.
+    let mut data = nrrd_header("uchar", "4 4 4", "raw").into_bytes();
+    data.extend_from_slice(&[5u8; 10]);
+    std::fs::write(d.join("short.nrrd"), &data).unwrap();
+    // An unsupported type.
+    let mut data = nrrd_header("block", "4 4 4", "raw").into_bytes();
+    data.extend_from_slice(&[5u8; 64]);
+    std::fs::write(d.join("block.nrrd"), &data).unwrap();
+    // None of the required structures.
+    let mut data = nrrd_header("uchar", "4 4 4", "raw").into_bytes();
+    data.extend_from_slice(&[42u8; 64]);
+    std::fs::write(d.join("nothing.nrrd"), &data).unwrap();
+    // Not a label map at all.
+    std::fs::write(d.join("notes.nii"), b"hello").unwrap();
+
+    for (file, needle) in [
+        ("truncated.nrrd", "gzip"),
+        ("short.nrrd", "64"),
+        ("block.nrrd", "block"),
+        ("nothing.nrrd", "femur"),
+        ("notes.nii", ""),
+        ("missing.nrrd", ""),
+        ("labels.txt", "format"),
+    ] {
+        let out = kneesim(&["import", file, "-o", "out"], d);
+        assert_clean_failure(&out, file, needle);
+        assert!(!d.join("out").exists(), "{file}: no output directory left behind");
+        let leftovers: Vec<_> = std::fs::read_dir(d)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+            .collect();
+        assert!(leftovers.is_empty(), "{file}: temporary files left: {leftovers:?}");
+    }
+}
+
+#[test]
+fn bad_label_overrides_fail_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = kneesim(&["import", "-o", "out", "--labels", "femr=5"], dir.path());
+    assert_clean_failure(&out, "--labels", "femr");
+    assert!(!dir.path().join("out").exists());
+}
+
+#[test]
+fn bad_meshes_fail_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("nan.stl"), "solid x\nfacet normal 0 0 0\nouter loop\nvertex NaN 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid x\n").unwrap();
+    std::fs::write(d.join("empty.stl"), "solid x\nendsolid x\n").unwrap();
+    let mut binary = vec![0u8; 80];
+    binary.extend_from_slice(&0u32.to_le_bytes());
+    std::fs::write(d.join("zero.stl"), &binary).unwrap();
+    for file in ["nan.stl", "empty.stl", "zero.stl"] {
+        let out = kneesim(&["check-mesh", file], d);
+        assert_clean_failure(&out, file, "");
+    }
+}
+
+#[test]
+fn a_malformed_model_toml_fails_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = dir.path().join("model");
+    std::fs::create_dir_all(&m).unwrap();
+    for (text, needle) in [
+        ("schema_version = 1\nside = \"up\"\n[structures]\n", "side"),
+        ("schema_version = 9\nside = \"right\"\n[structures]\n", "schema_version 9"),
+        ("schema_version = 1\nside = \"right\"\n[structures]\n", "femur"),
+        ("schema_version = = 1", "line 1"),
+    ] {
+        std::fs::write(m.join("model.toml"), text).unwrap();
+        let out = kneesim(&["info", "--model", "model"], dir.path());
+        assert_clean_failure(&out, "model.toml", needle);
+    }
+}

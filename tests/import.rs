@@ -1,0 +1,150 @@
+//! The embedded knee imported for real: every mesh closed, manifold and outward; cartilage
+//! dense enough for contact; volumes true to the voxels; the side detected and mirrored; the
+//! model directory round-trips.
+
+use kneesim::imaging::LabelVolume;
+use kneesim::import::{self, EMBEDDED_NAME, ImportOptions, ImportReport};
+use kneesim::mesh::topology;
+use kneesim::model::{KneeModel, Side};
+use kneesim::structures::{LabelMapping, Structure};
+use std::sync::OnceLock;
+
+fn embedded() -> &'static (KneeModel, ImportReport) {
+    static MODEL: OnceLock<(KneeModel, ImportReport)> = OnceLock::new();
+    MODEL.get_or_init(|| {
+        let volume = import::embedded_volume().expect("embedded knee decodes");
+        import::build_model(&volume, EMBEDDED_NAME, &ImportOptions::default(), &|_, _| {})
+            .expect("embedded knee imports")
+    })
+}
+
+#[test]
+fn every_structure_of_the_embedded_knee_is_meshed() {
+    let (model, report) = embedded();
+    assert_eq!(model.meshes.len(), 10, "all ten structures are segmented");
+    assert!(report.missing_optional.is_empty());
+    for s in Structure::ALL {
+        assert!(model.mesh(s).is_some(), "{s} has a mesh");
+    }
+}
+
+#[test]
+fn meshes_are_closed_manifold_and_outward() {
+    let (model, _) = embedded();
+    for (s, mesh) in &model.meshes {
+        let r = topology::check(mesh);
+        assert!(r.is_closed_manifold_outward(), "{s}: {}", r.summary());
+        assert_eq!(r.components, 1, "{s}: one connected piece");
+    }
+}
+
+#[test]
+fn cartilage_is_dense_enough_for_contact() {
+    let (_, report) = embedded();
+    for row in &report.rows {
+        if row.structure.is_cartilage() {
+            assert!(
+                row.density_per_mm2() >= 2.6,
+                "{}: {:.2} triangles/mm²",
+                row.structure,
+                row.density_per_mm2()
+            );
+        }
+    }
+}
+
+#[test]
+fn mesh_volumes_match_the_voxel_volumes() {
+    let (_, report) = embedded();
+    // The NOTICE's volumes (cm³), measured from the label map independently of kneesim.
+    let notice = [
+        (Structure::FemoralCartilage, 11.9),
+        (Structure::MedialTibialCartilage, 1.9),
+        (Structure::LateralTibialCartilage, 1.9),
+        (Structure::PatellarCartilage, 1.2),
+        (Structure::Femur, 142.6),
+        (Structure::Tibia, 101.4),
+        (Structure::Patella, 13.4),
+        (Structure::Fibula, 10.4),
+        (Structure::LateralMeniscus, 2.1),
+        (Structure::MedialMeniscus, 2.4),
+    ];
+    for (s, cm3) in notice {
+        let row = report.rows.iter().find(|r| r.structure == s).unwrap();
+        let voxel_cm3 = row.voxel_volume_mm3 / 1000.0;
+        // The NOTICE rounds to 0.1 cm³.
+        assert!((voxel_cm3 - cm3).abs() <= 0.051, "{s}: voxels {voxel_cm3:.3} cm³ vs NOTICE {cm3}");
+        assert!(
+            row.volume_error().abs() < 0.05,
+            "{s}: mesh {:.0} mm³ vs voxels {:.0} mm³ ({:+.1} %)",
+            row.volume_mm3,
+            row.voxel_volume_mm3,
+            100.0 * row.volume_error()
+        );
+    }
+}
+
+#[test]
+fn the_embedded_knee_is_a_right_knee_and_its_mirror_a_left_one() {
+    let (model, report) = embedded();
+    assert_eq!(model.file.side, Side::Right, "{}", report.side_method);
+    // Mirror the world: negate x of the index-to-world map.
+    let mut volume: LabelVolume = import::embedded_volume().unwrap();
+    volume.index_to_world.origin.x = -volume.index_to_world.origin.x;
+    for c in 0..3 {
+        volume.index_to_world.directions[(0, c)] = -volume.index_to_world.directions[(0, c)];
+    }
+    // Only the structures the side needs, to keep the test quick.
+    let labels = LabelMapping::default()
+        .with_overrides("patellar_cartilage=none,medial_meniscus=none,lateral_meniscus=none")
+        .unwrap();
+    let (mirrored, report) = import::build_model(
+        &volume,
+        "mirrored",
+        &ImportOptions { labels, side: None },
+        &|_, _| {},
+    )
+    .unwrap();
+    assert_eq!(mirrored.file.side, Side::Left, "{}", report.side_method);
+    // The mirrored femur has the same volume and outward orientation.
+    let a = model.mesh(Structure::Femur).unwrap().signed_volume_mm3();
+    let b = mirrored.mesh(Structure::Femur).unwrap().signed_volume_mm3();
+    assert!((a - b).abs() / a < 1e-6, "{a} vs {b}");
+}
+
+#[test]
+fn the_model_directory_round_trips() {
+    let (model, _) = embedded();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model");
+    model.save(&path).unwrap();
+    let loaded = KneeModel::load(&path).unwrap();
+    // STL stores f32: the first save rounds vertices once, after which saving is exact.
+    assert_eq!(loaded.file.side, model.file.side);
+    assert_eq!(loaded.meshes.len(), model.meshes.len());
+    loaded.save(&path).unwrap();
+    let again = KneeModel::load(&path).unwrap();
+    assert_eq!(again, loaded);
+    for (s, mesh) in &model.meshes {
+        let l = &loaded.meshes[s];
+        assert_eq!(l.triangles, mesh.triangles, "{s}: connectivity survives");
+        let worst = mesh
+            .vertices
+            .iter()
+            .zip(&l.vertices)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-4, "{s}: vertices within f32 rounding ({worst} mm)");
+    }
+}
+
+#[test]
+fn a_label_map_without_the_required_structures_is_refused() {
+    let volume = import::embedded_volume().unwrap();
+    let labels = LabelMapping::default().with_overrides("femur=50,tibia=60").unwrap();
+    let err = import::build_model(&volume, "x", &ImportOptions { labels, side: None }, &|_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("femur (label 50)") && err.contains("tibia (label 60)"), "{err}");
+    assert!(!err.contains('\n'), "one line: {err}");
+}
