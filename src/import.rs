@@ -71,9 +71,10 @@ pub struct ImportOptions {
 #[derive(Debug, Clone, PartialEq)]
 pub struct StructureRow {
     pub structure: Structure,
-    pub label: i32,
-    pub voxels: usize,
-    pub voxel_volume_mm3: f64,
+    /// Label value, when built from a label map.
+    pub label: Option<i32>,
+    /// Voxel count × voxel volume of its label, when known.
+    pub voxel_volume_mm3: Option<f64>,
     pub triangles: usize,
     pub area_mm2: f64,
     pub volume_mm3: f64,
@@ -87,8 +88,9 @@ impl StructureRow {
     pub fn density_per_mm2(&self) -> f64 {
         self.triangles as f64 / self.area_mm2
     }
-    pub fn volume_error(&self) -> f64 {
-        self.volume_mm3 / self.voxel_volume_mm3 - 1.0
+    /// Relative difference of the mesh volume from the voxel volume, when known.
+    pub fn volume_error(&self) -> Option<f64> {
+        self.voxel_volume_mm3.map(|v| self.volume_mm3 / v - 1.0)
     }
 }
 
@@ -102,6 +104,43 @@ pub struct ImportReport {
     pub side_method: String,
     pub warnings: Vec<String>,
     pub seconds: f64,
+}
+
+impl ImportReport {
+    /// The structures table printed by `kneesim import`.
+    pub fn table(&self) -> String {
+        use std::fmt::Write;
+        let mut out = String::new();
+        let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
+        let _ = writeln!(out, "{} knee ({}), meshed in {:.2} s", self.side.name(), self.side_method, self.seconds);
+        let _ = writeln!(
+            out,
+            "{:<25} {:>5} {:>9} {:>9} {:>10} {:>10} {:>6} {:>7} {:>7} {:>5}  topology",
+            "structure", "label", "triangles", "area_mm2", "volume_mm3", "voxels_mm3", "dvol_%", "tri/mm2", "edge_mm", "q_min"
+        );
+        for r in &self.rows {
+            let _ = writeln!(
+                out,
+                "{:<25} {:>5} {:>9} {:>9.0} {:>10.0} {:>10} {:>6} {:>7.2} {:>7.2} {:>5.2}  {}",
+                r.structure.name(),
+                or_dash(r.label.map(|l| l.to_string())),
+                r.triangles,
+                r.area_mm2,
+                r.volume_mm3,
+                or_dash(r.voxel_volume_mm3.map(|v| format!("{v:.0}"))),
+                or_dash(r.volume_error().map(|e| format!("{:+.1}", 100.0 * e))),
+                r.density_per_mm2(),
+                r.mean_edge_mm,
+                r.min_quality,
+                r.topology
+            );
+        }
+        if !self.missing_optional.is_empty() {
+            let names: Vec<_> = self.missing_optional.iter().map(|s| s.name()).collect();
+            let _ = writeln!(out, "not segmented (optional): {}", names.join(", "));
+        }
+        out
+    }
 }
 
 /// Build the model of a label map. `on_structure` is called as each structure finishes (for
@@ -168,7 +207,7 @@ pub fn build_model(
         .collect();
 
     let mut meshes: BTreeMap<Structure, TriMesh> = BTreeMap::new();
-    let mut warnings = Vec::new();
+    let warnings: Vec<String> = Vec::new();
     for (structure, _label, mut pieces) in meshed {
         if pieces.is_empty() {
             crate::bail!("{structure}: the label's voxels gave no surface (too thin or too few voxels)");
@@ -180,84 +219,147 @@ pub fn build_model(
         meshes.insert(structure, pieces.swap_remove(0));
     }
 
-    let (side, side_method) = match options.side {
-        Some(side) => (side, "given by the user".to_string()),
-        None => match detect_side(&meshes) {
-            Some(d) => (d.side, format!("detected: {}", d.method)),
-            None => {
-                warnings.push(
-                    "side: no patella or fibula to tell anterior from posterior; assumed right (use --side)".into(),
-                );
-                (Side::Right, "assumed (no patella or fibula)".to_string())
-            }
-        },
-    };
-    if let (Some(given), Some(detected)) = (options.side, detect_side(&meshes))
-        && given != detected.side
-    {
-        warnings.push(format!(
-            "side: --side {} given, but the anatomy looks like a {} knee ({})",
-            given.name(),
-            detected.side.name(),
-            detected.method
-        ));
-    }
-
     let voxel_mm3 = volume.index_to_world.voxel_volume_mm3();
+    let shared = mapping.tibial_cartilage_shared();
+    let origins: Vec<StructureOrigin> = present
+        .iter()
+        .map(|&(structure, label, extent)| {
+            // A shared label's voxels belong to both plates: no per-plate voxel volume.
+            let split = shared
+                && matches!(structure, Structure::MedialTibialCartilage | Structure::LateralTibialCartilage);
+            StructureOrigin {
+                structure,
+                label: Some(label),
+                voxel_volume_mm3: (!split).then(|| extent.voxels as f64 * voxel_mm3),
+            }
+        })
+        .collect();
+    let source = SourceInfo {
+        segmentation: source_name.to_string(),
+        dims: Some(volume.dims),
+        spacing_mm: Some(volume.index_to_world.spacing_mm()),
+        labels: present.iter().map(|(s, l, _)| (s.name().to_string(), *l)).collect(),
+        kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
+    };
+    let (model, mut report) = finish_model(meshes, &origins, source, options.side);
+    report.missing_optional = missing_optional;
+    report.warnings.splice(0..0, warnings);
+    report.seconds = start.elapsed().as_secs_f64();
+    Ok((model, report))
+}
+
+/// Where one structure's mesh came from, for its row in the report.
+#[derive(Debug, Clone, Copy)]
+struct StructureOrigin {
+    structure: Structure,
+    label: Option<i32>,
+    voxel_volume_mm3: Option<f64>,
+}
+
+/// A model from meshes a user brings (Mimics, 3D Slicer, …) instead of a label map. The
+/// meshes are checked, not altered: a mesh that is not closed, manifold and outward is
+/// reported in the warnings.
+pub fn assemble_model(
+    meshes: BTreeMap<Structure, TriMesh>,
+    side: Option<Side>,
+) -> Result<(KneeModel, ImportReport)> {
+    let start = Instant::now();
+    let missing: Vec<_> = Structure::ALL
+        .into_iter()
+        .filter(|s| s.is_required() && !meshes.contains_key(s))
+        .map(|s| s.name())
+        .collect();
+    if !missing.is_empty() {
+        crate::bail!("missing required meshes: {}", missing.join(", "));
+    }
+    let origins: Vec<StructureOrigin> = meshes
+        .keys()
+        .map(|&structure| StructureOrigin { structure, label: None, voxel_volume_mm3: None })
+        .collect();
+    let source = SourceInfo {
+        segmentation: "meshes".to_string(),
+        dims: None,
+        spacing_mm: None,
+        labels: BTreeMap::new(),
+        kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
+    };
+    let missing_optional = Structure::ALL.into_iter().filter(|s| !meshes.contains_key(s)).collect();
+    let (model, mut report) = finish_model(meshes, &origins, source, side);
+    report.missing_optional = missing_optional;
+    report.seconds = start.elapsed().as_secs_f64();
+    Ok((model, report))
+}
+
+/// The side, the rows of the report and `model.toml`'s entries, shared by both ways in.
+fn finish_model(
+    meshes: BTreeMap<Structure, TriMesh>,
+    origins: &[StructureOrigin],
+    source: SourceInfo,
+    side: Option<Side>,
+) -> (KneeModel, ImportReport) {
+    let mut warnings = Vec::new();
+    let detected = detect_side(&meshes);
+    let (side, side_method) = match (side, &detected) {
+        (Some(given), Some(d)) => {
+            if given != d.side {
+                warnings.push(format!(
+                    "side: {} given, but the anatomy looks like a {} knee ({})",
+                    given.name(),
+                    d.side.name(),
+                    d.method
+                ));
+            }
+            (given, "given by the user".to_string())
+        }
+        (Some(given), None) => (given, "given by the user".to_string()),
+        (None, Some(d)) => (d.side, format!("detected: {}", d.method)),
+        (None, None) => {
+            warnings.push("side: no patella or fibula to tell anterior from posterior; assumed right (use --side)".into());
+            (Side::Right, "assumed (no patella or fibula)".to_string())
+        }
+    };
+
     let mut rows = Vec::new();
     let mut structures = BTreeMap::new();
-    for (structure, label, extent) in &present {
-        let mesh = &meshes[structure];
-        let report = topology::check(mesh);
+    for origin in origins {
+        let structure = origin.structure;
+        let mesh = &meshes[&structure];
+        let topo = topology::check(mesh);
         let quality = triangle_quality_stats(mesh);
-        let voxels = if mapping.tibial_cartilage_shared() && structure.is_cartilage() && !matches!(structure, Structure::FemoralCartilage | Structure::PatellarCartilage) {
-            // The shared label's voxels belong to both plates: no per-plate count.
-            0
-        } else {
-            extent.voxels
-        };
         let row = StructureRow {
-            structure: *structure,
-            label: *label,
-            voxels,
-            voxel_volume_mm3: voxels as f64 * voxel_mm3,
+            structure,
+            label: origin.label,
+            voxel_volume_mm3: origin.voxel_volume_mm3,
             triangles: mesh.triangles.len(),
             area_mm2: mesh.area_mm2(),
             volume_mm3: mesh.signed_volume_mm3(),
             mean_edge_mm: quality.mean_edge_mm,
             min_quality: quality.min_quality,
-            topology: report.summary(),
-            closed_manifold_outward: report.is_closed_manifold_outward(),
+            topology: topo.summary(),
+            closed_manifold_outward: topo.is_closed_manifold_outward(),
         };
         if !row.closed_manifold_outward {
             warnings.push(format!("{structure}: mesh is not closed/manifold/outward: {}", row.topology));
         }
         structures.insert(
-            *structure,
+            structure,
             StructureEntry {
                 mesh: structure.mesh_path(),
-                label: Some(*label),
+                label: origin.label,
                 triangles: row.triangles,
                 vertices: mesh.vertices.len(),
                 area_mm2: row.area_mm2,
                 volume_mm3: row.volume_mm3,
-                voxel_volume_mm3: (voxels > 0).then_some(row.voxel_volume_mm3),
+                voxel_volume_mm3: row.voxel_volume_mm3,
             },
         );
         rows.push(row);
     }
-
     let file = ModelFile {
         schema_version: SCHEMA_VERSION,
-        name: source_name.to_string(),
+        name: source.segmentation.clone(),
         side,
-        source: Some(SourceInfo {
-            segmentation: source_name.to_string(),
-            dims: Some(volume.dims),
-            spacing_mm: Some(volume.index_to_world.spacing_mm()),
-            labels: present.iter().map(|(s, l, _)| (s.name().to_string(), *l)).collect(),
-            kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
-        }),
+        source: Some(source),
         structures,
         landmarks: BTreeMap::new(),
         ligaments: Vec::new(),
@@ -265,13 +367,13 @@ pub fn build_model(
     };
     let report = ImportReport {
         rows,
-        missing_optional,
+        missing_optional: Vec::new(),
         side,
         side_method,
         warnings,
-        seconds: start.elapsed().as_secs_f64(),
+        seconds: 0.0,
     };
-    Ok((KneeModel { file, meshes }, report))
+    (KneeModel { file, meshes }, report)
 }
 
 /// Two plates from one shared label: the lateral plate is the one nearer the fibula.

@@ -50,6 +50,10 @@ struct ImportArgs {
     /// structures keep the embedded knee's labels (see `docs/model-format.md`).
     #[arg(long)]
     labels: Option<String>,
+    /// Build the model from meshes instead of a label map: `--mesh femur=femur.stl` per
+    /// structure (STL, OBJ or PLY, world mm), at least femur, tibia and the three cartilages.
+    #[arg(long = "mesh", value_name = "STRUCTURE=FILE", conflicts_with_all = ["segmentation", "labels"])]
+    meshes: Vec<String>,
     /// Which knee; `auto` detects it from the anatomy.
     #[arg(long, value_enum, default_value_t = SideArg::Auto)]
     side: SideArg,
@@ -82,12 +86,33 @@ fn main() -> ExitCode {
 /// The main job on the embedded knee.
 fn main_job() -> Result<()> {
     let out = PathBuf::from("kneesim-out").join("model");
-    let args = ImportArgs { segmentation: None, output: out.clone(), labels: None, side: SideArg::Auto };
+    let args = ImportArgs { segmentation: None, output: out, labels: None, meshes: Vec::new(), side: SideArg::Auto };
     run_import(&args)?;
     Ok(())
 }
 
 fn run_import(args: &ImportArgs) -> Result<ImportReport> {
+    let side = match args.side {
+        SideArg::Auto => None,
+        SideArg::Right => Some(Side::Right),
+        SideArg::Left => Some(Side::Left),
+    };
+    if !args.meshes.is_empty() {
+        let mut meshes = std::collections::BTreeMap::new();
+        for item in &args.meshes {
+            let (name, file) = item
+                .split_once('=')
+                .ok_or_else(|| Error::invalid(format!("--mesh: '{item}' is not STRUCTURE=FILE")))?;
+            let structure: kneesim::structures::Structure =
+                name.parse().map_err(|e| Error::invalid(format!("--mesh: {e}")))?;
+            meshes.insert(structure, kneesim::mesh::io::read_mesh(Path::new(file))?);
+        }
+        let (model, report) = import::assemble_model(meshes, side)?;
+        model.save(&args.output)?;
+        print_import_report(&report);
+        println!("model written to {}", args.output.display());
+        return Ok(report);
+    }
     let (volume, name) = match &args.segmentation {
         Some(path) => (read_label_map(path)?, path.display().to_string()),
         None => (import::embedded_volume()?, EMBEDDED_NAME.to_string()),
@@ -96,14 +121,7 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
         Some(spec) => LabelMapping::default().with_overrides(spec)?,
         None => LabelMapping::default(),
     };
-    let options = ImportOptions {
-        labels,
-        side: match args.side {
-            SideArg::Auto => None,
-            SideArg::Right => Some(Side::Right),
-            SideArg::Left => Some(Side::Left),
-        },
-    };
+    let options = ImportOptions { labels, side };
     let bar = progress_bar(10, "meshing structures");
     let (model, report) = import::build_model(&volume, &name, &options, &|s, total| {
         bar.set_length(total as u64);
@@ -116,7 +134,8 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
     })?;
     bar.finish_and_clear();
     model.save(&args.output)?;
-    print_import_report(&name, &report);
+    println!("{name}");
+    print_import_report(&report);
     println!("model written to {}", args.output.display());
     Ok(report)
 }
@@ -137,32 +156,8 @@ fn progress_bar(len: u64, message: &'static str) -> ProgressBar {
     bar
 }
 
-fn print_import_report(name: &str, report: &ImportReport) {
-    println!("{name}: {} knee ({}), imported in {:.2} s", report.side.name(), report.side_method, report.seconds);
-    println!(
-        "{:<26} {:>5} {:>9} {:>10} {:>11} {:>11} {:>7} {:>8} {:>6}  topology",
-        "structure", "label", "triangles", "area_mm2", "volume_mm3", "voxels_mm3", "dvol_%", "tri/mm2", "edge"
-    );
-    for r in &report.rows {
-        let dvol = if r.voxels > 0 { format!("{:+.1}", 100.0 * r.volume_error()) } else { "-".into() };
-        println!(
-            "{:<26} {:>5} {:>9} {:>10.0} {:>11.0} {:>11.0} {:>7} {:>8.2} {:>6.2}  {}",
-            r.structure.name(),
-            r.label,
-            r.triangles,
-            r.area_mm2,
-            r.volume_mm3,
-            r.voxel_volume_mm3,
-            dvol,
-            r.density_per_mm2(),
-            r.mean_edge_mm,
-            r.topology
-        );
-    }
-    if !report.missing_optional.is_empty() {
-        let names: Vec<_> = report.missing_optional.iter().map(|s| s.name()).collect();
-        println!("not segmented (optional): {}", names.join(", "));
-    }
+fn print_import_report(report: &ImportReport) {
+    print!("{}", report.table());
     for w in &report.warnings {
         eprintln!("kneesim: warning: {w}");
     }

@@ -71,15 +71,15 @@ fn mesh_volumes_match_the_voxel_volumes() {
     ];
     for (s, cm3) in notice {
         let row = report.rows.iter().find(|r| r.structure == s).unwrap();
-        let voxel_cm3 = row.voxel_volume_mm3 / 1000.0;
+        let voxel_cm3 = row.voxel_volume_mm3.unwrap() / 1000.0;
         // The NOTICE rounds to 0.1 cm³.
         assert!((voxel_cm3 - cm3).abs() <= 0.051, "{s}: voxels {voxel_cm3:.3} cm³ vs NOTICE {cm3}");
         assert!(
-            row.volume_error().abs() < 0.05,
+            row.volume_error().unwrap().abs() < 0.05,
             "{s}: mesh {:.0} mm³ vs voxels {:.0} mm³ ({:+.1} %)",
             row.volume_mm3,
             row.voxel_volume_mm3,
-            100.0 * row.volume_error()
+            100.0 * row.volume_error().unwrap()
         );
     }
 }
