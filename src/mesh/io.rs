@@ -288,7 +288,7 @@ fn parse_stl_binary(bytes: &[u8]) -> Result<TriMesh> {
 }
 
 /// Whitespace-separated words of an ASCII STL with their line numbers; the rest of a
-/// `solid`/`endsolid` line (a free-text name) is skipped.
+/// `solid`/`endsolid` line (a free-text name) is skipped, the keyword itself kept.
 struct StlWords<'a> {
     lines: std::iter::Enumerate<std::str::Lines<'a>>,
     words: std::str::SplitAsciiWhitespace<'a>,
@@ -314,7 +314,7 @@ impl<'a> StlWords<'a> {
             self.words = line.split_ascii_whitespace();
             if let Some(first) = self.words.clone().next() {
                 if keyword(first, "solid") || keyword(first, "endsolid") {
-                    self.words = "".split_ascii_whitespace();
+                    self.words = first.split_ascii_whitespace();
                 }
             }
         }
@@ -358,9 +358,23 @@ fn parse_stl_ascii(text: &str) -> Result<TriMesh> {
     let mut welder = Welder::default();
     let mut triangles = Vec::new();
     let mut polygon = Vec::with_capacity(3);
+    let mut in_solid = false;
     while let Some(w) = words.next() {
-        if !keyword(w, "facet") {
-            return Err(words.error(format!("expected 'facet', found {}", quoted(w))));
+        if keyword(w, "solid") && !in_solid {
+            in_solid = true;
+            continue;
+        }
+        if keyword(w, "endsolid") && in_solid {
+            in_solid = false;
+            continue;
+        }
+        if !keyword(w, "facet") || !in_solid {
+            let expected = if in_solid {
+                "'facet' or 'endsolid'"
+            } else {
+                "'solid'"
+            };
+            return Err(words.error(format!("expected {expected}, found {}", quoted(w))));
         }
         words.expect("normal")?;
         words.point()?; // the stored normal is ignored (it may even be NaN)
@@ -385,6 +399,9 @@ fn parse_stl_ascii(text: &str) -> Result<TriMesh> {
         }
         words.expect("endfacet")?;
         fan_triangulate(&polygon, &mut triangles);
+    }
+    if in_solid {
+        return Err(words.error("file ends without 'endsolid' (truncated?)"));
     }
     if triangles.is_empty() {
         bail!("STL has no triangles");
@@ -1144,7 +1161,24 @@ mod tests {
         let e = err(parse_stl(b"solid x\nendsolid x\n"));
         assert_eq!(e, "STL has no triangles");
         let e = err(parse_stl(b"solid x\nfoo\n"));
-        assert_eq!(e, "ASCII STL line 2: expected 'facet', found \"foo\"");
+        assert_eq!(
+            e,
+            "ASCII STL line 2: expected 'facet' or 'endsolid', found \"foo\""
+        );
+        let e = err(parse_stl(b"solid x\nendsolid x\nfacet\n"));
+        assert_eq!(e, "ASCII STL line 3: expected 'solid', found \"facet\"");
+        let e = err(parse_stl(b"solid x\nendsolid\nendsolid\n"));
+        assert_eq!(e, "ASCII STL line 3: expected 'solid', found \"endsolid\"");
+        let one =
+            "facet normal 0 0 1 outer loop vertex 0 0 0 vertex 1 0 0 vertex 0 1 0 endloop endfacet";
+        let truncated = format!("solid x\n{one}\n");
+        let e = err(parse_stl(truncated.as_bytes()));
+        assert_eq!(
+            e,
+            "ASCII STL line 2: file ends without 'endsolid' (truncated?)"
+        );
+        let two_solids = format!("solid a\n{one}\nendsolid a\nsolid b\n{one}\nendsolid b\n");
+        assert_eq!(parse_stl(two_solids.as_bytes()).unwrap().triangles.len(), 2);
         let e = err(parse_stl(
             b"solid\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nendloop\nendfacet\n",
         ));
