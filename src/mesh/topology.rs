@@ -432,9 +432,3 @@ mod tests {
     }
 }
 
-impl TopologyReport {
-    /// One line: "closed, manifold, outward" or what is wrong.
-    pub fn summary(&self) -> String {
-        String::from("unchecked")
-    }
-}
