@@ -2,4 +2,5 @@
 //! landmarks, the Grood & Suntay bone frames and the ligament attachments.
 
 pub mod frames;
+pub mod jcs;
 pub mod side;
