@@ -4,7 +4,9 @@
 use crate::anatomy::side::detect_side;
 use crate::imaging::surface::{IsoSurfaceParams, LabelExtent, label_extents, label_isosurface};
 use crate::imaging::{LabelVolume, nrrd};
-use crate::mesh::remesh::{connected_components, isotropic_remesh, taubin_smooth, triangle_quality_stats};
+use crate::mesh::remesh::{
+    connected_components, isotropic_remesh, taubin_smooth, triangle_quality_stats,
+};
 use crate::mesh::{TriMesh, topology};
 use crate::model::{KneeModel, ModelFile, SCHEMA_VERSION, Side, SourceInfo, StructureEntry};
 use crate::structures::{LabelMapping, Structure};
@@ -43,14 +45,20 @@ impl MeshingParams {
     pub fn for_structure(structure: Structure) -> Self {
         if structure.is_thin() {
             MeshingParams {
-                iso: IsoSurfaceParams { sigma_mm: 0.5, sample_mm: 0.0 },
+                iso: IsoSurfaceParams {
+                    sigma_mm: 0.5,
+                    sample_mm: 0.0,
+                },
                 target_edge_mm: 0.8,
                 taubin_iterations: 10,
                 remesh_iterations: 5,
             }
         } else {
             MeshingParams {
-                iso: IsoSurfaceParams { sigma_mm: 0.8, sample_mm: 0.75 },
+                iso: IsoSurfaceParams {
+                    sigma_mm: 0.8,
+                    sample_mm: 0.75,
+                },
                 target_edge_mm: 1.5,
                 taubin_iterations: 10,
                 remesh_iterations: 5,
@@ -112,11 +120,26 @@ impl ImportReport {
         use std::fmt::Write;
         let mut out = String::new();
         let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".into());
-        let _ = writeln!(out, "{} knee ({}), meshed in {:.2} s", self.side.name(), self.side_method, self.seconds);
+        let _ = writeln!(
+            out,
+            "{} knee ({}), meshed in {:.2} s",
+            self.side.name(),
+            self.side_method,
+            self.seconds
+        );
         let _ = writeln!(
             out,
             "{:<25} {:>5} {:>9} {:>9} {:>10} {:>10} {:>6} {:>7} {:>7} {:>5}  topology",
-            "structure", "label", "triangles", "area_mm2", "volume_mm3", "voxels_mm3", "dvol_%", "tri/mm2", "edge_mm", "q_min"
+            "structure",
+            "label",
+            "triangles",
+            "area_mm2",
+            "volume_mm3",
+            "voxels_mm3",
+            "dvol_%",
+            "tri/mm2",
+            "edge_mm",
+            "q_min"
         );
         for r in &self.rows {
             let _ = writeln!(
@@ -161,12 +184,17 @@ pub fn build_model(
     let mut missing_required = Vec::new();
     let mut missing_optional = Vec::new();
     for structure in Structure::ALL {
-        match mapping.label(structure).and_then(|l| extents.get(&l).map(|e| (l, *e))) {
+        match mapping
+            .label(structure)
+            .and_then(|l| extents.get(&l).map(|e| (l, *e)))
+        {
             Some((label, extent)) => present.push((structure, label, extent)),
-            None if structure.is_required() => missing_required.push(match mapping.label(structure) {
-                Some(l) => format!("{structure} (label {l})"),
-                None => format!("{structure} (no label given)"),
-            }),
+            None if structure.is_required() => {
+                missing_required.push(match mapping.label(structure) {
+                    Some(l) => format!("{structure} (label {l})"),
+                    None => format!("{structure} (no label given)"),
+                })
+            }
             None => missing_optional.push(structure),
         }
     }
@@ -175,7 +203,11 @@ pub fn build_model(
         crate::bail!(
             "label map lacks required structures: {} (labels present: {}; map them with --labels)",
             missing_required.join(", "),
-            if found.is_empty() { "none".to_string() } else { found.join(", ") }
+            if found.is_empty() {
+                "none".to_string()
+            } else {
+                found.join(", ")
+            }
         );
     }
 
@@ -188,7 +220,9 @@ pub fn build_model(
         .map(|&(structure, label, extent)| {
             let params = MeshingParams::for_structure(structure);
             let raw = label_isosurface(volume, label, &extent, &params.iso);
-            let keep = if mapping.tibial_cartilage_shared() && structure == Structure::MedialTibialCartilage {
+            let keep = if mapping.tibial_cartilage_shared()
+                && structure == Structure::MedialTibialCartilage
+            {
                 2
             } else {
                 1
@@ -210,7 +244,9 @@ pub fn build_model(
     let warnings: Vec<String> = Vec::new();
     for (structure, _label, mut pieces) in meshed {
         if pieces.is_empty() {
-            crate::bail!("{structure}: the label's voxels gave no surface (too thin or too few voxels)");
+            crate::bail!(
+                "{structure}: the label's voxels gave no surface (too thin or too few voxels)"
+            );
         }
         if structure == Structure::MedialTibialCartilage && mapping.tibial_cartilage_shared() {
             let lateral = split_tibial_plates(&mut pieces, &meshes)?;
@@ -226,11 +262,14 @@ pub fn build_model(
         .map(|&(structure, label, extent)| {
             // A shared label's voxels belong to both plates: no per-plate voxel volume.
             let split = shared
-                && matches!(structure, Structure::MedialTibialCartilage | Structure::LateralTibialCartilage);
+                && matches!(
+                    structure,
+                    Structure::MedialTibialCartilage | Structure::LateralTibialCartilage
+                );
             StructureOrigin {
                 structure,
                 label: Some(label),
-                voxel_volume_mm3: (!split).then(|| extent.voxels as f64 * voxel_mm3),
+                voxel_volume_mm3: (!split).then_some(extent.voxels as f64 * voxel_mm3),
             }
         })
         .collect();
@@ -238,7 +277,10 @@ pub fn build_model(
         segmentation: source_name.to_string(),
         dims: Some(volume.dims),
         spacing_mm: Some(volume.index_to_world.spacing_mm()),
-        labels: present.iter().map(|(s, l, _)| (s.name().to_string(), *l)).collect(),
+        labels: present
+            .iter()
+            .map(|(s, l, _)| (s.name().to_string(), *l))
+            .collect(),
         kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
     };
     let (model, mut report) = finish_model(meshes, &origins, source, options.side);
@@ -274,7 +316,11 @@ pub fn assemble_model(
     }
     let origins: Vec<StructureOrigin> = meshes
         .keys()
-        .map(|&structure| StructureOrigin { structure, label: None, voxel_volume_mm3: None })
+        .map(|&structure| StructureOrigin {
+            structure,
+            label: None,
+            voxel_volume_mm3: None,
+        })
         .collect();
     let source = SourceInfo {
         segmentation: "meshes".to_string(),
@@ -283,7 +329,10 @@ pub fn assemble_model(
         labels: BTreeMap::new(),
         kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
     };
-    let missing_optional = Structure::ALL.into_iter().filter(|s| !meshes.contains_key(s)).collect();
+    let missing_optional = Structure::ALL
+        .into_iter()
+        .filter(|s| !meshes.contains_key(s))
+        .collect();
     let (model, mut report) = finish_model(meshes, &origins, source, side);
     report.missing_optional = missing_optional;
     report.seconds = start.elapsed().as_secs_f64();
@@ -339,7 +388,10 @@ fn finish_model(
             closed_manifold_outward: topo.is_closed_manifold_outward(),
         };
         if !row.closed_manifold_outward {
-            warnings.push(format!("{structure}: mesh is not closed/manifold/outward: {}", row.topology));
+            warnings.push(format!(
+                "{structure}: mesh is not closed/manifold/outward: {}",
+                row.topology
+            ));
         }
         structures.insert(
             structure,
@@ -378,9 +430,14 @@ fn finish_model(
 
 /// Two plates from one shared label: the lateral plate is the one nearer the fibula.
 /// Leaves the medial plate in `pieces[0]` and returns the lateral one.
-fn split_tibial_plates(pieces: &mut Vec<TriMesh>, meshes: &BTreeMap<Structure, TriMesh>) -> Result<TriMesh> {
+fn split_tibial_plates(
+    pieces: &mut Vec<TriMesh>,
+    meshes: &BTreeMap<Structure, TriMesh>,
+) -> Result<TriMesh> {
     if pieces.len() < 2 {
-        crate::bail!("tibial cartilage: both plates share one label but form a single piece; give them separate labels");
+        crate::bail!(
+            "tibial cartilage: both plates share one label but form a single piece; give them separate labels"
+        );
     }
     let fibula = meshes.get(&Structure::Fibula).ok_or_else(|| {
         Error::invalid("tibial cartilage: both plates share one label and there is no fibula to tell the lateral plate; give them separate labels")

@@ -2,8 +2,8 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use kneesim::import::{self, ImportOptions, ImportReport, EMBEDDED_NAME};
 use kneesim::imaging::read_label_map;
+use kneesim::import::{self, EMBEDDED_NAME, ImportOptions, ImportReport};
 use kneesim::model::{KneeModel, Side};
 use kneesim::structures::LabelMapping;
 use kneesim::{Error, Result};
@@ -86,7 +86,13 @@ fn main() -> ExitCode {
 /// The main job on the embedded knee.
 fn main_job() -> Result<()> {
     let out = PathBuf::from("kneesim-out").join("model");
-    let args = ImportArgs { segmentation: None, output: out, labels: None, meshes: Vec::new(), side: SideArg::Auto };
+    let args = ImportArgs {
+        segmentation: None,
+        output: out,
+        labels: None,
+        meshes: Vec::new(),
+        side: SideArg::Auto,
+    };
     run_import(&args)?;
     Ok(())
 }
@@ -103,8 +109,9 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
             let (name, file) = item
                 .split_once('=')
                 .ok_or_else(|| Error::invalid(format!("--mesh: '{item}' is not STRUCTURE=FILE")))?;
-            let structure: kneesim::structures::Structure =
-                name.parse().map_err(|e| Error::invalid(format!("--mesh: {e}")))?;
+            let structure: kneesim::structures::Structure = name
+                .parse()
+                .map_err(|e| Error::invalid(format!("--mesh: {e}")))?;
             meshes.insert(structure, kneesim::mesh::io::read_mesh(Path::new(file))?);
         }
         let (model, report) = import::assemble_model(meshes, side)?;
@@ -168,13 +175,34 @@ fn info(model: Option<&Path>) -> Result<()> {
         Some(dir) => KneeModel::load(dir)?,
         None => {
             let volume = import::embedded_volume()?;
-            import::build_model(&volume, EMBEDDED_NAME, &ImportOptions::default(), &|_, _| {})?.0
+            import::build_model(
+                &volume,
+                EMBEDDED_NAME,
+                &ImportOptions::default(),
+                &|_, _| {},
+            )?
+            .0
         }
     };
-    println!("{}: {} knee, schema {}", model.file.name, model.file.side.name(), model.file.schema_version);
-    println!("{:<26} {:>9} {:>10} {:>11}  mesh", "structure", "triangles", "area_mm2", "volume_mm3");
+    println!(
+        "{}: {} knee, schema {}",
+        model.file.name,
+        model.file.side.name(),
+        model.file.schema_version
+    );
+    println!(
+        "{:<26} {:>9} {:>10} {:>11}  mesh",
+        "structure", "triangles", "area_mm2", "volume_mm3"
+    );
     for (s, e) in &model.file.structures {
-        println!("{:<26} {:>9} {:>10.0} {:>11.0}  {}", s.name(), e.triangles, e.area_mm2, e.volume_mm3, e.mesh);
+        println!(
+            "{:<26} {:>9} {:>10.0} {:>11.0}  {}",
+            s.name(),
+            e.triangles,
+            e.area_mm2,
+            e.volume_mm3,
+            e.mesh
+        );
     }
     Ok(())
 }
@@ -184,11 +212,19 @@ fn check_meshes(files: &[PathBuf]) -> Result<()> {
     for path in files {
         let mesh = kneesim::mesh::io::read_mesh(path)?;
         let report = kneesim::mesh::topology::check(&mesh);
-        println!("{}: {} triangles, {}", path.display(), report.triangles, report.summary());
+        println!(
+            "{}: {} triangles, {}",
+            path.display(),
+            report.triangles,
+            report.summary()
+        );
         bad += (!report.is_closed_manifold_outward()) as usize;
     }
     if bad > 0 {
-        return Err(Error::invalid(format!("{bad} of {} meshes failed the check", files.len())));
+        return Err(Error::invalid(format!(
+            "{bad} of {} meshes failed the check",
+            files.len()
+        )));
     }
     Ok(())
 }

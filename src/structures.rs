@@ -86,7 +86,8 @@ impl Structure {
 
     /// Thin soft-tissue structures meshed at cartilage resolution.
     pub fn is_thin(self) -> bool {
-        self.is_cartilage() || matches!(self, Structure::MedialMeniscus | Structure::LateralMeniscus)
+        self.is_cartilage()
+            || matches!(self, Structure::MedialMeniscus | Structure::LateralMeniscus)
     }
 
     /// Label value of this structure in the embedded knee (`assets/NOTICE.md`).
@@ -175,9 +176,9 @@ impl LabelMapping {
     /// Two different structures may not share a label (except the two tibial plates).
     pub fn with_overrides(mut self, spec: &str) -> Result<Self> {
         for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
-            let (name, value) = item.split_once('=').ok_or_else(|| {
-                Error::invalid(format!("--labels: '{item}' is not NAME=VALUE"))
-            })?;
+            let (name, value) = item
+                .split_once('=')
+                .ok_or_else(|| Error::invalid(format!("--labels: '{item}' is not NAME=VALUE")))?;
             let (name, value) = (name.trim(), value.trim());
             let label = if value.eq_ignore_ascii_case("none") {
                 None
@@ -194,9 +195,10 @@ impl LabelMapping {
                     Structure::LateralTibialCartilage,
                 ]
             } else {
-                vec![name.parse::<Structure>().map_err(|e| {
-                    Error::invalid(format!("--labels: {e}"))
-                })?]
+                vec![
+                    name.parse::<Structure>()
+                        .map_err(|e| Error::invalid(format!("--labels: {e}")))?,
+                ]
             };
             for s in targets {
                 match label {
@@ -278,7 +280,10 @@ mod tests {
             .with_overrides("femur=6")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("label 6") && err.contains("femur") && err.contains("tibia"), "{err}");
+        assert!(
+            err.contains("label 6") && err.contains("femur") && err.contains("tibia"),
+            "{err}"
+        );
     }
 
     #[test]

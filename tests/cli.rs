@@ -19,7 +19,10 @@ fn assert_clean_failure(out: &Output, needle_file: &str, needle: &str) {
     assert_eq!(out.status.code(), Some(1), "exit code; stderr: {stderr}");
     let lines: Vec<_> = stderr.lines().collect();
     assert_eq!(lines.len(), 1, "one line: {stderr}");
-    assert!(lines[0].contains(needle_file), "names {needle_file}: {stderr}");
+    assert!(
+        lines[0].contains(needle_file),
+        "names {needle_file}: {stderr}"
+    );
     assert!(lines[0].contains(needle), "says '{needle}': {stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
@@ -41,10 +44,18 @@ fn nrrd_header(kind: &str, sizes: &str, encoding: &str) -> String {
 #[test]
 fn help_works_for_every_command() {
     let dir = tempfile::tempdir().unwrap();
-    for args in [vec!["--help"], vec!["import", "--help"], vec!["info", "--help"], vec!["check-mesh", "--help"]] {
+    for args in [
+        vec!["--help"],
+        vec!["import", "--help"],
+        vec!["info", "--help"],
+        vec!["check-mesh", "--help"],
+    ] {
         let out = kneesim(&args, dir.path());
         assert!(out.status.success(), "{args:?}");
-        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("Usage"),
+            "{args:?}"
+        );
     }
 }
 
@@ -83,13 +94,19 @@ fn bad_label_maps_fail_cleanly_and_leave_nothing() {
     ] {
         let out = kneesim(&["import", file, "-o", "out"], d);
         assert_clean_failure(&out, file, needle);
-        assert!(!d.join("out").exists(), "{file}: no output directory left behind");
+        assert!(
+            !d.join("out").exists(),
+            "{file}: no output directory left behind"
+        );
         let leftovers: Vec<_> = std::fs::read_dir(d)
             .unwrap()
             .filter_map(|e| e.ok())
             .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
             .collect();
-        assert!(leftovers.is_empty(), "{file}: temporary files left: {leftovers:?}");
+        assert!(
+            leftovers.is_empty(),
+            "{file}: temporary files left: {leftovers:?}"
+        );
     }
 }
 
@@ -123,8 +140,14 @@ fn a_malformed_model_toml_fails_cleanly() {
     std::fs::create_dir_all(&m).unwrap();
     for (text, needle) in [
         ("schema_version = 1\nside = \"up\"\n[structures]\n", "side"),
-        ("schema_version = 9\nside = \"right\"\n[structures]\n", "schema_version 9"),
-        ("schema_version = 1\nside = \"right\"\n[structures]\n", "femur"),
+        (
+            "schema_version = 9\nside = \"right\"\n[structures]\n",
+            "schema_version 9",
+        ),
+        (
+            "schema_version = 1\nside = \"right\"\n[structures]\n",
+            "femur",
+        ),
         ("schema_version = = 1", "line 1"),
     ] {
         std::fs::write(m.join("model.toml"), text).unwrap();

@@ -13,8 +13,13 @@ fn embedded() -> &'static (KneeModel, ImportReport) {
     static MODEL: OnceLock<(KneeModel, ImportReport)> = OnceLock::new();
     MODEL.get_or_init(|| {
         let volume = import::embedded_volume().expect("embedded knee decodes");
-        import::build_model(&volume, EMBEDDED_NAME, &ImportOptions::default(), &|_, _| {})
-            .expect("embedded knee imports")
+        import::build_model(
+            &volume,
+            EMBEDDED_NAME,
+            &ImportOptions::default(),
+            &|_, _| {},
+        )
+        .expect("embedded knee imports")
     })
 }
 
@@ -73,12 +78,15 @@ fn mesh_volumes_match_the_voxel_volumes() {
         let row = report.rows.iter().find(|r| r.structure == s).unwrap();
         let voxel_cm3 = row.voxel_volume_mm3.unwrap() / 1000.0;
         // The NOTICE rounds to 0.1 cm³.
-        assert!((voxel_cm3 - cm3).abs() <= 0.051, "{s}: voxels {voxel_cm3:.3} cm³ vs NOTICE {cm3}");
+        assert!(
+            (voxel_cm3 - cm3).abs() <= 0.051,
+            "{s}: voxels {voxel_cm3:.3} cm³ vs NOTICE {cm3}"
+        );
         assert!(
             row.volume_error().unwrap().abs() < 0.05,
             "{s}: mesh {:.0} mm³ vs voxels {:.0} mm³ ({:+.1} %)",
             row.volume_mm3,
-            row.voxel_volume_mm3,
+            row.voxel_volume_mm3.unwrap(),
             100.0 * row.volume_error().unwrap()
         );
     }
@@ -134,17 +142,30 @@ fn the_model_directory_round_trips() {
             .zip(&l.vertices)
             .map(|(a, b)| (a - b).norm())
             .fold(0.0, f64::max);
-        assert!(worst < 1e-4, "{s}: vertices within f32 rounding ({worst} mm)");
+        assert!(
+            worst < 1e-4,
+            "{s}: vertices within f32 rounding ({worst} mm)"
+        );
     }
 }
 
 #[test]
 fn a_label_map_without_the_required_structures_is_refused() {
     let volume = import::embedded_volume().unwrap();
-    let labels = LabelMapping::default().with_overrides("femur=50,tibia=60").unwrap();
-    let err = import::build_model(&volume, "x", &ImportOptions { labels, side: None }, &|_, _| {})
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("femur (label 50)") && err.contains("tibia (label 60)"), "{err}");
+    let labels = LabelMapping::default()
+        .with_overrides("femur=50,tibia=60")
+        .unwrap();
+    let err = import::build_model(
+        &volume,
+        "x",
+        &ImportOptions { labels, side: None },
+        &|_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("femur (label 50)") && err.contains("tibia (label 60)"),
+        "{err}"
+    );
     assert!(!err.contains('\n'), "one line: {err}");
 }

@@ -42,7 +42,11 @@ pub fn detect_side(meshes: &BTreeMap<Structure, TriMesh>) -> Option<SideDetectio
     let anterior = reject(reject(anterior, &superior)?, &lateral_dir)?;
     let triple = lateral_dir.cross(&anterior).dot(&superior);
     Some(SideDetection {
-        side: if triple > 0.0 { Side::Right } else { Side::Left },
+        side: if triple > 0.0 {
+            Side::Right
+        } else {
+            Side::Left
+        },
         method,
         confidence: triple.abs(),
     })

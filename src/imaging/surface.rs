@@ -47,9 +47,9 @@ pub fn label_extents(volume: &LabelVolume) -> BTreeMap<i32, LabelExtent> {
                 &mut last.as_mut().expect("just set").1
             }
         };
-        for a in 0..3 {
-            entry.min[a] = entry.min[a].min(ijk[a]);
-            entry.max[a] = entry.max[a].max(ijk[a]);
+        for (a, &v) in ijk.iter().enumerate() {
+            entry.min[a] = entry.min[a].min(v);
+            entry.max[a] = entry.max[a].max(v);
         }
         entry.voxels += 1;
     }
@@ -194,7 +194,11 @@ pub fn resample(grid: &ScalarGrid, step: [f64; 3]) -> ScalarGrid {
     for z in 0..dims[2] {
         for y in 0..dims[1] {
             for x in 0..dims[0] {
-                data.push(grid.sample([x as f64 * step[0], y as f64 * step[1], z as f64 * step[2]]));
+                data.push(grid.sample([
+                    x as f64 * step[0],
+                    y as f64 * step[1],
+                    z as f64 * step[2],
+                ]));
             }
         }
     }
@@ -248,7 +252,13 @@ pub fn marching_tetrahedra(grid: &ScalarGrid, iso: f32) -> TriMesh {
         return TriMesh::default();
     }
     let lin = |x: usize, y: usize, z: usize| x + nx * (y + ny * z);
-    let corner_offset = |c: u8| [(c & 1) as usize, ((c >> 1) & 1) as usize, ((c >> 2) & 1) as usize];
+    let corner_offset = |c: u8| {
+        [
+            (c & 1) as usize,
+            ((c >> 1) & 1) as usize,
+            ((c >> 2) & 1) as usize,
+        ]
+    };
     let to_vox = |g: [f64; 3]| {
         Point3::new(
             grid.origin_vox[0] + g[0] * grid.step_vox[0],
@@ -270,8 +280,16 @@ pub fn marching_tetrahedra(grid: &ScalarGrid, iso: f32) -> TriMesh {
                     continue;
                 }
                 for tet in KUHN_TETS {
-                    let inside: Vec<u8> = tet.iter().copied().filter(|&c| values[c as usize] > iso).collect();
-                    let outside: Vec<u8> = tet.iter().copied().filter(|&c| values[c as usize] <= iso).collect();
+                    let inside: Vec<u8> = tet
+                        .iter()
+                        .copied()
+                        .filter(|&c| values[c as usize] > iso)
+                        .collect();
+                    let outside: Vec<u8> = tet
+                        .iter()
+                        .copied()
+                        .filter(|&c| values[c as usize] <= iso)
+                        .collect();
                     if inside.is_empty() || outside.is_empty() {
                         continue;
                     }
@@ -280,7 +298,8 @@ pub fn marching_tetrahedra(grid: &ScalarGrid, iso: f32) -> TriMesh {
                     let mut cut = |a: u8, b: u8| -> u32 {
                         let (p, q) = if a & b == a { (a, b) } else { (b, a) };
                         let po = corner_offset(p);
-                        let key = lin(x + po[0], y + po[1], z + po[2]) as u64 * 7 + (q ^ p) as u64 - 1;
+                        let key =
+                            lin(x + po[0], y + po[1], z + po[2]) as u64 * 7 + (q ^ p) as u64 - 1;
                         *edge_vertex.entry(key).or_insert_with(|| {
                             let (va, vb) = (values[a as usize], values[b as usize]);
                             let t = ((iso - va) / (vb - va)).clamp(1e-3, 1.0 - 1e-3) as f64;
@@ -392,7 +411,11 @@ mod tests {
                 }
             }
         }
-        LabelVolume { dims, labels, index_to_world: map }
+        LabelVolume {
+            dims,
+            labels,
+            index_to_world: map,
+        }
     }
 
     fn edge_uses(mesh: &TriMesh) -> HashMap<(u32, u32), i32> {
@@ -407,7 +430,9 @@ mod tests {
                 if a < b { entry.0 += 1 } else { entry.1 += 1 }
             }
         }
-        uses.into_iter().map(|(k, (f, r))| (k, if f == 1 && r == 1 { 0 } else { 1 })).collect()
+        uses.into_iter()
+            .map(|(k, (f, r))| (k, if f == 1 && r == 1 { 0 } else { 1 }))
+            .collect()
     }
 
     #[test]
@@ -437,7 +462,10 @@ mod tests {
         // Oblique, anisotropic, left-handed voxels like a real sagittal MRI.
         let rot = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 0.9);
         let dirs = rot.matrix() * Matrix3::from_diagonal(&Vector3::new(0.4, 0.45, -0.7));
-        let map = IndexToWorld { origin: Vector3::new(-20.0, -20.0, -20.0), directions: dirs };
+        let map = IndexToWorld {
+            origin: Vector3::new(-20.0, -20.0, -20.0),
+            directions: dirs,
+        };
         // Centre the ball inside the grid.
         let dims = [100, 100, 70];
         let centre = map.apply(Vector3::new(50.0, 50.0, 35.0));
@@ -445,22 +473,40 @@ mod tests {
         let extent = label_extents(&vol)[&3];
         let voxel_volume = extent.voxels as f64 * map.voxel_volume_mm3();
         for params in [
-            IsoSurfaceParams { sigma_mm: 0.5, sample_mm: 0.0 },
-            IsoSurfaceParams { sigma_mm: 0.8, sample_mm: 1.0 },
+            IsoSurfaceParams {
+                sigma_mm: 0.5,
+                sample_mm: 0.0,
+            },
+            IsoSurfaceParams {
+                sigma_mm: 0.8,
+                sample_mm: 1.0,
+            },
         ] {
             let mesh = label_isosurface(&vol, 3, &extent, &params);
-            assert!(edge_uses(&mesh).values().all(|&bad| bad == 0), "open or inconsistent edges");
+            assert!(
+                edge_uses(&mesh).values().all(|&bad| bad == 0),
+                "open or inconsistent edges"
+            );
             let v = mesh.signed_volume_mm3();
             assert!(v > 0.0, "outward orientation");
             let exact = 4.0 / 3.0 * std::f64::consts::PI * 12f64.powi(3);
-            assert!((v - voxel_volume).abs() / voxel_volume < 0.02, "{params:?}: {v} vs voxels {voxel_volume}");
-            assert!((v - exact).abs() / exact < 0.03, "{params:?}: {v} vs ball {exact}");
+            assert!(
+                (v - voxel_volume).abs() / voxel_volume < 0.02,
+                "{params:?}: {v} vs voxels {voxel_volume}"
+            );
+            assert!(
+                (v - exact).abs() / exact < 0.03,
+                "{params:?}: {v} vs ball {exact}"
+            );
         }
     }
 
     #[test]
     fn a_mask_cut_by_the_volume_edge_is_capped() {
-        let map = IndexToWorld { origin: Vector3::zeros(), directions: Matrix3::identity() };
+        let map = IndexToWorld {
+            origin: Vector3::zeros(),
+            directions: Matrix3::identity(),
+        };
         let dims = [10, 10, 10];
         let mut labels = vec![0; 1000];
         // A 4×4×10 column touching both ends of the volume along k.
@@ -471,12 +517,24 @@ mod tests {
                 }
             }
         }
-        let vol = LabelVolume { dims, labels, index_to_world: map };
+        let vol = LabelVolume {
+            dims,
+            labels,
+            index_to_world: map,
+        };
         let extent = label_extents(&vol)[&1];
         assert_eq!(extent.min, [3, 3, 0]);
         assert_eq!(extent.max, [6, 6, 9]);
         assert_eq!(extent.voxels, 160);
-        let mesh = label_isosurface(&vol, 1, &extent, &IsoSurfaceParams { sigma_mm: 0.0, sample_mm: 0.0 });
+        let mesh = label_isosurface(
+            &vol,
+            1,
+            &extent,
+            &IsoSurfaceParams {
+                sigma_mm: 0.0,
+                sample_mm: 0.0,
+            },
+        );
         assert!(edge_uses(&mesh).values().all(|&bad| bad == 0));
         assert!(mesh.signed_volume_mm3() > 0.0);
     }

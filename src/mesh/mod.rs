@@ -17,7 +17,10 @@ pub struct TriMesh {
 
 impl TriMesh {
     pub fn new(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Self {
-        TriMesh { vertices, triangles }
+        TriMesh {
+            vertices,
+            triangles,
+        }
     }
 
     /// The three corners of triangle `t`.
@@ -79,9 +82,11 @@ impl TriMesh {
     /// Axis-aligned bounds (min, max), or `None` for a mesh without vertices.
     pub fn bounds(&self) -> Option<(Point3<f64>, Point3<f64>)> {
         let first = *self.vertices.first()?;
-        Some(self.vertices.iter().fold((first, first), |(lo, hi), p| {
-            (lo.inf(p), hi.sup(p))
-        }))
+        Some(
+            self.vertices
+                .iter()
+                .fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p))),
+        )
     }
 
     /// Area-weighted centroid of the surface.
@@ -94,7 +99,11 @@ impl TriMesh {
             sum += w * (a.coords + b.coords + c.coords) / 3.0;
             area += w;
         }
-        if area > 0.0 { Point3::from(sum / area) } else { Point3::origin() }
+        if area > 0.0 {
+            Point3::from(sum / area)
+        } else {
+            Point3::origin()
+        }
     }
 
     /// Apply `f` to every vertex (a rigid motion, a scaling, a mirror). A map with negative

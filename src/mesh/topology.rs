@@ -431,4 +431,3 @@ mod tests {
         assert_eq!(r.summary(), "closed, manifold, outward, 2 components");
     }
 }
-

@@ -251,14 +251,27 @@ impl ModelFile {
                 crate::bail!("ligament '{}' is listed twice", lig.name);
             }
             if lig.path.len() < 2 {
-                crate::bail!("ligament '{}' needs at least two attachment points", lig.name);
+                crate::bail!(
+                    "ligament '{}' needs at least two attachment points",
+                    lig.name
+                );
             }
-            let numbers = [lig.stiffness_n_per_strain, lig.reference_strain, lig.transition_strain];
+            let numbers = [
+                lig.stiffness_n_per_strain,
+                lig.reference_strain,
+                lig.transition_strain,
+            ];
             let points = lig.path.iter().flat_map(|a| a.position_mm);
             if !numbers.iter().copied().chain(points).all(f64::is_finite) {
-                crate::bail!("ligament '{}' has a non-finite parameter or point", lig.name);
+                crate::bail!(
+                    "ligament '{}' has a non-finite parameter or point",
+                    lig.name
+                );
             }
-            if lig.stiffness_n_per_strain < 0.0 || lig.transition_strain <= 0.0 || lig.reference_strain <= -1.0 {
+            if lig.stiffness_n_per_strain < 0.0
+                || lig.transition_strain <= 0.0
+                || lig.reference_strain <= -1.0
+            {
                 crate::bail!(
                     "ligament '{}': stiffness must be ≥ 0, transition strain > 0, reference strain > −1",
                     lig.name
@@ -271,7 +284,14 @@ impl ModelFile {
             }
         }
         let c = &self.contact;
-        let contact = [c.stiffness_n_per_mm_p, c.exponent, c.damping_n_s_per_mm, c.full_damping_depth_mm, c.youngs_modulus_mpa, c.poisson_ratio];
+        let contact = [
+            c.stiffness_n_per_mm_p,
+            c.exponent,
+            c.damping_n_s_per_mm,
+            c.full_damping_depth_mm,
+            c.youngs_modulus_mpa,
+            c.poisson_ratio,
+        ];
         if !contact.iter().all(|v| v.is_finite() && *v >= 0.0) || c.poisson_ratio >= 0.5 {
             crate::bail!("[contact]: parameters must be finite and ≥ 0, with poisson_ratio < 0.5");
         }
@@ -296,7 +316,10 @@ impl KneeModel {
     pub fn load(dir: &Path) -> Result<Self> {
         let toml_path = dir.join(MODEL_FILE);
         if !dir.is_dir() {
-            return Err(Error::file(dir, "not a model directory (no such directory)"));
+            return Err(Error::file(
+                dir,
+                "not a model directory (no such directory)",
+            ));
         }
         let text = std::fs::read_to_string(&toml_path).map_err(|e| Error::io(&toml_path, e))?;
         let file = ModelFile::parse(&text).map_err(|e| e.in_file(&toml_path))?;
@@ -343,7 +366,10 @@ impl KneeModel {
 /// when `fill` succeeds, so a failure leaves nothing half-written. An existing `dir` is
 /// replaced if it is empty or holds a `model.toml` (an earlier kneesim output); any other
 /// existing directory is refused rather than deleted.
-pub fn write_directory_atomically(dir: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+pub fn write_directory_atomically(
+    dir: &Path,
+    fill: impl FnOnce(&Path) -> Result<()>,
+) -> Result<()> {
     let parent = match dir.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
@@ -352,7 +378,10 @@ pub fn write_directory_atomically(dir: &Path, fill: impl FnOnce(&Path) -> Result
         if !dir.is_dir() {
             return Err(Error::file(dir, "exists and is not a directory"));
         }
-        let empty = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.next().is_none();
+        let empty = std::fs::read_dir(dir)
+            .map_err(|e| Error::io(dir, e))?
+            .next()
+            .is_none();
         if !empty && !dir.join(MODEL_FILE).exists() && !dir.join(OUTPUT_MARKER).exists() {
             return Err(Error::file(
                 dir,
@@ -361,7 +390,10 @@ pub fn write_directory_atomically(dir: &Path, fill: impl FnOnce(&Path) -> Result
         }
     }
     std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
-    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
     let tmp = tempfile::Builder::new()
         .prefix(&format!(".{name}.tmp-"))
         .tempdir_in(&parent)
