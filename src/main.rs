@@ -120,13 +120,14 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
         println!("model written to {}", args.output.display());
         return Ok(report);
     }
-    let (volume, name) = match &args.segmentation {
-        Some(path) => (read_label_map(path)?, path.display().to_string()),
-        None => (import::embedded_volume()?, EMBEDDED_NAME.to_string()),
-    };
+    // Arguments first: a typo should not wait for a large file to decode.
     let labels = match &args.labels {
         Some(spec) => LabelMapping::default().with_overrides(spec)?,
         None => LabelMapping::default(),
+    };
+    let (volume, name) = match &args.segmentation {
+        Some(path) => (read_label_map(path)?, path.display().to_string()),
+        None => (import::embedded_volume()?, EMBEDDED_NAME.to_string()),
     };
     let options = ImportOptions { labels, side };
     let bar = progress_bar(10, "meshing structures");
