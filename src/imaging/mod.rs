@@ -4,6 +4,7 @@
 //! World space is patient LPS in millimetres for every reader: RAS inputs (NIfTI always,
 //! NRRD when its `space` says so) have their x and y negated on reading.
 
+pub mod decode;
 pub mod nifti;
 pub mod nrrd;
 pub mod surface;
