@@ -251,16 +251,21 @@ pub fn write_atomically(
         Some(dir) if !dir.as_os_str().is_empty() => dir,
         _ => Path::new("."),
     };
-    let mut temp = tempfile::Builder::new()
-        .prefix(".kneesim-")
-        .suffix(".part")
-        .tempfile_in(dir)
-        .map_err(|e| {
-            Error::file(
-                path,
-                format!("cannot create a temporary file beside it: {e}"),
-            )
-        })?;
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".kneesim-").suffix(".part");
+    // tempfile creates owner-only files (0600); the renamed result should get the mode
+    // `File::create` would give it, so ask for 0666 and let the umask narrow it.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let mut temp = builder.tempfile_in(dir).map_err(|e| {
+        Error::file(
+            path,
+            format!("cannot create a temporary file beside it: {e}"),
+        )
+    })?;
     {
         let mut out = BufWriter::new(temp.as_file_mut());
         write(&mut out)
@@ -405,5 +410,16 @@ mod tests {
         write_atomically(&path, |w| w.write_all(b"new")).unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"new");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn atomic_write_gives_the_mode_file_create_would() {
+        let dir = tempfile::tempdir().unwrap();
+        let reference = dir.path().join("reference");
+        std::fs::File::create(&reference).unwrap();
+        let path = dir.path().join("written");
+        write_atomically(&path, |w| w.write_all(b"x")).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions();
+        assert_eq!(mode(&path), mode(&reference));
     }
 }
