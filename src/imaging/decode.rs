@@ -296,6 +296,17 @@ pub(crate) fn encode_samples(values: &[f64], ty: SampleType, order: ByteOrder) -
     out
 }
 
+/// Test support: the message of an expected error, checked to be one line.
+#[cfg(test)]
+pub(crate) fn rejection<T: std::fmt::Debug>(result: Result<T>) -> String {
+    let message = result.expect_err("should be rejected").to_string();
+    assert!(
+        !message.contains('\n'),
+        "message is more than one line: {message}"
+    );
+    message
+}
+
 /// Test support: every sample type.
 #[cfg(test)]
 pub(crate) const ALL_SAMPLE_TYPES: [SampleType; 8] = [

@@ -418,7 +418,7 @@ fn qform_map(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::imaging::decode::{ALL_SAMPLE_TYPES, encode_samples, gzip};
+    use crate::imaging::decode::{ALL_SAMPLE_TYPES, encode_samples, gzip, rejection};
     use crate::imaging::nrrd;
 
     /// nifti1.h DT_* code of each sample type.
@@ -503,11 +503,7 @@ mod tests {
     }
 
     fn error(bytes: &[u8]) -> String {
-        let err = parse_nifti(bytes)
-            .expect_err("should be rejected")
-            .to_string();
-        assert!(!err.contains('\n'), "message is more than one line: {err}");
-        err
+        rejection(parse_nifti(bytes))
     }
 
     fn assert_close(a: &IndexToWorld, b: &IndexToWorld, tolerance: f64) {

@@ -670,7 +670,7 @@ fn vector_list(text: &str, dimension: usize) -> Result<Vec<Option<Vector3<f64>>>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::imaging::decode::{ALL_SAMPLE_TYPES, encode_samples, gzip};
+    use crate::imaging::decode::{ALL_SAMPLE_TYPES, encode_samples, gzip, rejection};
 
     const DIMS: [usize; 3] = [3, 4, 5];
 
@@ -742,11 +742,7 @@ mod tests {
     }
 
     fn error(bytes: &[u8]) -> String {
-        let err = parse_nrrd(bytes, None)
-            .expect_err("should be rejected")
-            .to_string();
-        assert!(!err.contains('\n'), "message is more than one line: {err}");
-        err
+        rejection(parse_nrrd(bytes, None))
     }
 
     fn hex_text(bytes: &[u8]) -> Vec<u8> {
