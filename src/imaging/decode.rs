@@ -218,8 +218,10 @@ pub fn check_volume(volume: &LabelVolume) -> Result<()> {
 
 /// Write `labels` as little-endian `i32`, in chunks so no second copy of the volume is made.
 pub fn write_i32_le(out: &mut dyn Write, labels: &[i32]) -> io::Result<()> {
-    let mut buf = Vec::with_capacity(64 * 1024);
-    for chunk in labels.chunks(16 * 1024) {
+    // 16 Ki labels (64 KiB) per write: any size of that order does.
+    const CHUNK: usize = 16 * 1024;
+    let mut buf = Vec::with_capacity(4 * CHUNK);
+    for chunk in labels.chunks(CHUNK) {
         buf.clear();
         for label in chunk {
             buf.extend_from_slice(&label.to_le_bytes());

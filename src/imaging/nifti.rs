@@ -141,6 +141,7 @@ fn header_bytes(volume: &LabelVolume) -> Result<[u8; SINGLE_FILE_DATA_OFFSET]> {
         order: ByteOrder::Little,
     };
     h.set_i32(offset::SIZEOF_HDR, HEADER_SIZE as i32);
+    // nifti1.h dim: 3 axes, then unused axes of size 1.
     for (n, value) in [3, sizes[0], sizes[1], sizes[2], 1, 1, 1, 1]
         .into_iter()
         .enumerate()
@@ -148,6 +149,7 @@ fn header_bytes(volume: &LabelVolume) -> Result<[u8; SINGLE_FILE_DATA_OFFSET]> {
         h.set_i16(offset::DIM + 2 * n, value);
     }
     h.set_i16(offset::DATATYPE, DT_INT32);
+    // nifti1.h bitpix: bits per voxel of the datatype.
     h.set_i16(offset::BITPIX, 32);
     // pixdim[0] is qfac (nifti1.h: 1 or -1); unused while qform_code is 0.
     h.set_f32(offset::PIXDIM, 1.0);
@@ -155,12 +157,14 @@ fn header_bytes(volume: &LabelVolume) -> Result<[u8; SINGLE_FILE_DATA_OFFSET]> {
         h.set_f32(offset::PIXDIM + 4 * (n + 1), spacing as f32);
     }
     h.set_f32(offset::VOX_OFFSET, SINGLE_FILE_DATA_OFFSET as f32);
+    // nifti1.h scl_slope 1, scl_inter 0: stored values are the labels.
     h.set_f32(offset::SCL_SLOPE, 1.0);
     h.bytes[offset::XYZT_UNITS] = NIFTI_UNITS_MM;
     let descrip = b"kneesim label map";
     h.bytes[offset::DESCRIP..offset::DESCRIP + descrip.len()].copy_from_slice(descrip);
     h.set_i16(offset::SFORM_CODE, NIFTI_XFORM_SCANNER_ANAT);
     let ras = decode::flip_world_axes(&volume.index_to_world, decode::RAS_TO_LPS);
+    // nifti1.h method 3: each srow is (three direction components, origin), 16 bytes.
     for row in 0..3 {
         let srow = offset::SROW_X + 16 * row;
         for column in 0..3 {
@@ -302,7 +306,8 @@ impl Header {
         };
 
         // nifti1.h vox_offset: where the data starts; a .nii needs at least 352, and below
-        // the end of the 348-byte header it is certainly wrong.
+        // the end of the 348-byte header it is certainly wrong. The upper bound (1e15, far
+        // past any file) only keeps the cast to usize exact.
         let vox = h.f32(offset::VOX_OFFSET);
         if !(vox.is_finite() && vox >= HEADER_SIZE as f64 && vox.fract() == 0.0 && vox <= 1e15) {
             crate::bail!("vox_offset {vox} is not a byte offset past the 348-byte header");
