@@ -390,7 +390,26 @@ pub fn label_isosurface(
     gaussian_blur(&mut grid, sigma_vox);
     let step = spacing.map(|s| (params.sample_mm / s).max(1.0));
     let grid = resample(&grid, step);
-    voxel_mesh_to_world(marching_tetrahedra(&grid, 0.5), &volume.index_to_world)
+    let samples = extent.voxels as f64 / (step[0] * step[1] * step[2]);
+    let iso = volume_preserving_iso(&grid, samples);
+    voxel_mesh_to_world(marching_tetrahedra(&grid, iso), &volume.index_to_world)
+}
+
+/// The iso-value at which the smoothed mask holds as many samples as the label has voxels
+/// (`samples`, in grid samples), clamped to [0.3, 0.7] around the usual 0.5. At 0.5 a
+/// Gaussian shrinks convex rims and thin sheets — 2–4 % of a cartilage plate's volume at
+/// σ = 0.5 mm on the embedded knee, 12 % of the patellar cartilage — while the level that
+/// keeps the sample count keeps the enclosed volume, as the surface then encloses the same
+/// number of samples as the mask did.
+pub fn volume_preserving_iso(grid: &ScalarGrid, samples: f64) -> f32 {
+    let n = samples.round() as usize;
+    if n == 0 || n >= grid.data.len() {
+        return 0.5;
+    }
+    let mut values = grid.data.clone();
+    // The n-th largest value: exactly n samples lie at or above it.
+    let (_, nth, _) = values.select_nth_unstable_by(n - 1, |a, b| b.total_cmp(a));
+    nth.clamp(0.3, 0.7)
 }
 
 #[cfg(test)]
