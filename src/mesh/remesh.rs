@@ -8,8 +8,13 @@
 //!   flip towards valence 6, relax tangentially, project back onto the input surface.
 //! - [`connected_components`] and [`triangle_quality_stats`] for splitting and reporting.
 
+mod halfedge;
+mod project;
+
 use super::TriMesh;
+use halfedge::{HeMesh, NONE, face, prev};
 use nalgebra::{Point3, Vector3};
+use project::Projector;
 
 /// Taubin λ|μ smoothing (Taubin 1995): alternating shrink (λ > 0) and inflate (μ < −λ) steps
 /// of the umbrella operator, which smooths without the shrinkage of plain Laplacian smoothing.
@@ -88,12 +93,364 @@ fn vertex_adjacency(mesh: &TriMesh) -> (Vec<u32>, Vec<u32>) {
     (compact, nbrs)
 }
 
+/// Parameters of [`isotropic_remesh_with`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RemeshParams {
+    /// Target edge length L in mm.
+    pub target_edge_mm: f64,
+    /// Split / collapse / flip / relax rounds.
+    pub iterations: usize,
+    /// Tangential relaxation sweeps per round (the last one projects onto the input).
+    pub relax_substeps: usize,
+    /// Project relaxed vertices back to the nearest point of the input surface.
+    pub project_to_input: bool,
+    /// A collapse, flip or relaxation is refused if it turns a triangle's unit normal so that
+    /// `new · old` falls below this (0.5 = 60°); stops folding through thin sheets.
+    pub min_normal_dot: f64,
+    /// At most this many collapse-only passes first, while the input is much finer than L.
+    pub max_precollapse_passes: usize,
+    /// Finally offset all vertices along their normals by the uniform distance that restores
+    /// the input's enclosed volume: flat triangles between vertices on a convex surface cut
+    /// off its caps (about 1.5 % on a 2 mm plate at L = 0.8 mm), the offset is about 0.01 mm.
+    /// Only for closed input (no locked vertices) with positive volume.
+    pub preserve_volume: bool,
+}
+
+impl RemeshParams {
+    pub fn new(target_edge_mm: f64, iterations: usize) -> Self {
+        RemeshParams {
+            target_edge_mm,
+            iterations,
+            relax_substeps: 3,
+            project_to_input: true,
+            min_normal_dot: 0.5,
+            max_precollapse_passes: 10,
+            preserve_volume: true,
+        }
+    }
+}
+
 /// Isotropic remeshing (Botsch & Kobbelt 2004): split long edges, collapse short ones, flip
 /// towards valence 6, relax tangentially; towards near-equilateral triangles with edges of
 /// `target_edge_mm`. Keeps a closed manifold mesh closed and manifold.
+///
+/// Vertices are projected back onto the input surface, which preserves the enclosed volume
+/// to the chordal error of the new triangles. Edges on a boundary or shared by more than two
+/// triangles, and pinched vertices, are left untouched. Deterministic. The result is
+/// compacted (no unused vertices). A non-positive or non-finite target returns a copy.
 pub fn isotropic_remesh(mesh: &TriMesh, target_edge_mm: f64, iterations: usize) -> TriMesh {
-    let _ = (target_edge_mm, iterations);
-    mesh.clone()
+    isotropic_remesh_with(mesh, &RemeshParams::new(target_edge_mm, iterations))
+}
+
+/// [`isotropic_remesh`] with all parameters.
+pub fn isotropic_remesh_with(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
+    let l = params.target_edge_mm;
+    if !(l > 0.0 && l.is_finite()) || mesh.triangles.is_empty() {
+        return mesh.clone();
+    }
+    let mut r = Remesher {
+        he: HeMesh::from_trimesh(mesh),
+        proj: params.project_to_input.then(|| Projector::new(mesh)),
+        // Botsch & Kobbelt 2004, §4: thresholds 4/3 L and 4/5 L keep edge lengths balanced.
+        hi2: (4.0 / 3.0 * l).powi(2),
+        lo2: (4.0 / 5.0 * l).powi(2),
+        l,
+        tau: params.min_normal_dot,
+        eps: 1e-12 * l * l,
+        areas: Vec::new(),
+    };
+    // Fine input (marching cubes): collapse first, so that the full rounds below work on a
+    // mesh already near the target size.
+    for _ in 0..params.max_precollapse_passes {
+        let faces = r.he.live_faces;
+        if r.collapse_short_edges() * 50 < faces {
+            break;
+        }
+    }
+    for _ in 0..params.iterations {
+        r.split_long_edges();
+        r.collapse_short_edges();
+        r.flip_edges();
+        for s in 0..params.relax_substeps {
+            r.relax(s + 1 == params.relax_substeps);
+        }
+    }
+    if params.preserve_volume {
+        r.restore_volume(mesh.signed_volume_mm3());
+    }
+    r.he.to_trimesh()
+}
+
+struct Remesher {
+    he: HeMesh,
+    proj: Option<Projector>,
+    hi2: f64,
+    lo2: f64,
+    l: f64,
+    tau: f64,
+    /// Twice the smallest admissible triangle area (mm²).
+    eps: f64,
+    areas: Vec<f64>,
+}
+
+impl Remesher {
+    fn edge_len2(&self, h: u32) -> f64 {
+        (self.he.p(self.he.org[h as usize]) - self.he.p(self.he.dest(h))).norm_squared()
+    }
+
+    /// Interior edge processed once per pass: `h` is the lower-indexed half-edge.
+    fn is_primary(&self, h: u32) -> bool {
+        let o = self.he.opp[h as usize];
+        self.he.org[h as usize] != NONE && o != NONE && h < o
+    }
+
+    /// One pass over the edges present at its start (as in Botsch & Kobbelt 2004): edges
+    /// created by the splits wait for the next round, which bounds the work even on
+    /// degenerate (collinear) input triangles, where repeated splitting need not terminate.
+    fn split_long_edges(&mut self) -> usize {
+        let mut n = 0;
+        for h in 0..self.he.num_half_edges() {
+            if self.is_primary(h) && self.edge_len2(h) > self.hi2 {
+                let mid = nalgebra::center(
+                    &self.he.p(self.he.org[h as usize]),
+                    &self.he.p(self.he.dest(h)),
+                );
+                self.he.split(h, mid);
+                n += 1;
+            }
+        }
+        n
+    }
+
+    fn collapse_short_edges(&mut self) -> usize {
+        let mut n = 0;
+        for h in 0..self.he.num_half_edges() {
+            if !self.is_primary(h) || self.edge_len2(h) >= self.lo2 {
+                continue;
+            }
+            let o = self.he.opp[h as usize];
+            let (a, b) = (self.he.org[h as usize], self.he.dest(h));
+            // Remove the endpoint of lower valence first (as in PMP's remesher).
+            let (first, second) = if self.he.valence[a as usize] <= self.he.valence[b as usize] {
+                (h, o)
+            } else {
+                (o, h)
+            };
+            if self.collapse_ok(first) {
+                self.he.collapse(first);
+                n += 1;
+            } else if self.collapse_ok(second) {
+                self.he.collapse(second);
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// Whether collapsing `h` (removing its origin `a` into its destination `b`) keeps the mesh
+    /// manifold (link condition), creates no edge longer than 4/3 L, and neither flips nor
+    /// degenerates any remaining triangle around `a`.
+    fn collapse_ok(&mut self, h: u32) -> bool {
+        let he = &self.he;
+        let o = he.opp[h as usize];
+        let (a, b) = (he.org[h as usize], he.dest(h));
+        if o == NONE || he.locked[a as usize] || he.locked[b as usize] || he.live_verts <= 4 {
+            return false;
+        }
+        let (c, d) = (he.org[prev(h) as usize], he.org[prev(o) as usize]);
+        if c == d {
+            return false;
+        }
+        let (pa, pb) = (he.p(a), he.p(b));
+        let (fh, fo) = (face(h), face(o));
+        let mut fan = Vector3::zeros();
+        he.for_each_out(a, |e| {
+            let (q, r) = (he.p(he.dest(e)), he.p(he.org[prev(e) as usize]));
+            fan += (q - pa).cross(&(r - pa));
+        });
+        let fan = fan.try_normalize(0.0).unwrap_or_default();
+        let mut ok = true;
+        he.for_each_out(a, |e| {
+            let f = face(e);
+            if !ok || f == fh || f == fo {
+                return;
+            }
+            let qi = he.dest(e);
+            let (q, r) = (he.p(qi), he.p(he.org[prev(e) as usize]));
+            // No new edge above 4/3 L, unless it is no longer than the edge it replaces (as
+            // when collapsing the zero-length edges of degenerate input).
+            let len2 = (pb - q).norm_squared();
+            if qi != c && len2 > self.hi2 && len2 > (pa - q).norm_squared() {
+                ok = false;
+                return;
+            }
+            let old = (q - pa).cross(&(r - pa));
+            let new = (q - pb).cross(&(r - pb));
+            ok = normal_ok(&old, &new, &fan, self.tau, self.eps);
+        });
+        ok && self.he.link_condition(a, b)
+    }
+
+    fn flip_edges(&mut self) -> usize {
+        let mut n = 0;
+        for h in 0..self.he.num_half_edges() {
+            if self.is_primary(h) && self.flip_improves(h) {
+                self.he.flip(h);
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// Whether flipping `h` brings the valences of its four vertices closer to 6 (Botsch &
+    /// Kobbelt 2004, §4) without a duplicate edge, a valence below 3, or a normal flip.
+    fn flip_improves(&self, h: u32) -> bool {
+        let he = &self.he;
+        let o = he.opp[h as usize];
+        let [a, b, c, d] = [h, halfedge::next(h), prev(h), prev(o)].map(|e| he.org[e as usize]);
+        if c == d || [a, b, c, d].iter().any(|&v| he.locked[v as usize]) {
+            return false;
+        }
+        let val = [a, b, c, d].map(|v| he.valence[v as usize] as i64);
+        if val[0] <= 3 || val[1] <= 3 {
+            return false;
+        }
+        let dev = |v: [i64; 4]| v.iter().map(|x| (x - 6) * (x - 6)).sum::<i64>();
+        let after = [val[0] - 1, val[1] - 1, val[2] + 1, val[3] + 1];
+        if dev(after) >= dev(val) {
+            return false;
+        }
+        let [pa, pb, pc, pd] = [a, b, c, d].map(|v| he.p(v));
+        let old0 = (pb - pa).cross(&(pc - pa));
+        let old1 = (pa - pb).cross(&(pd - pb));
+        let reference = (old0.try_normalize(0.0).unwrap_or_default()
+            + old1.try_normalize(0.0).unwrap_or_default())
+        .try_normalize(0.0)
+        .unwrap_or_default();
+        let new0 = (pd - pa).cross(&(pc - pa));
+        let new1 = (pb - pd).cross(&(pc - pd));
+        for new in [new0, new1] {
+            for old in [old0, old1] {
+                if !normal_ok(&old, &new, &reference, self.tau, self.eps) {
+                    return false;
+                }
+            }
+        }
+        !he.is_neighbour(c, d)
+    }
+
+    /// Offset every vertex along its normal by δ = (V_target − V) / A (twice, to absorb the
+    /// second-order term), skipped for open meshes or offsets above L / 10.
+    fn restore_volume(&mut self, target: f64) {
+        let he = &self.he;
+        if target.is_nan()
+            || target <= 0.0
+            || he.locked.iter().zip(&he.out).any(|(&l, &o)| l && o != NONE)
+        {
+            return;
+        }
+        for _ in 0..2 {
+            let mut normals = vec![Vector3::zeros(); self.he.pos.len()];
+            let (mut volume, mut area) = (0.0, 0.0);
+            for f in 0..self.he.num_half_edges() / 3 {
+                if !self.he.face_alive(f) {
+                    continue;
+                }
+                let vs = [0, 1, 2].map(|i| self.he.org[(3 * f + i) as usize]);
+                let [a, b, c] = vs.map(|v| self.he.p(v));
+                let n = (b - a).cross(&(c - a));
+                volume += a.coords.dot(&b.coords.cross(&c.coords)) / 6.0;
+                area += 0.5 * n.norm();
+                for v in vs {
+                    normals[v as usize] += n;
+                }
+            }
+            let delta = (target - volume) / area;
+            if delta.is_nan() || delta.abs() > 0.1 * self.l {
+                return;
+            }
+            for (p, n) in self.he.pos.iter_mut().zip(&normals) {
+                if let Some(n) = n.try_normalize(0.0) {
+                    *p += delta * n;
+                }
+            }
+        }
+    }
+
+    /// One Gauss–Seidel sweep of tangential relaxation: move each vertex towards the
+    /// area-weighted centroid of its neighbours, within its tangent plane (Botsch & Kobbelt
+    /// 2004, §4), then optionally onto the nearest point of the input surface. A move that
+    /// would flip or degenerate an incident triangle is skipped.
+    fn relax(&mut self, project: bool) {
+        let he = &self.he;
+        self.areas.clear();
+        self.areas.resize(he.pos.len(), 0.0);
+        for f in 0..he.num_half_edges() / 3 {
+            if he.face_alive(f) {
+                let a = he.face_normal(f).norm() / 6.0;
+                for i in 0..3 {
+                    self.areas[he.org[(3 * f + i) as usize] as usize] += a;
+                }
+            }
+        }
+        for v in 0..self.he.pos.len() as u32 {
+            let he = &self.he;
+            if he.out[v as usize] == NONE || he.locked[v as usize] {
+                continue;
+            }
+            let p = he.p(v);
+            let (mut normal, mut centroid, mut weight) = (Vector3::zeros(), Vector3::zeros(), 0.0);
+            he.for_each_out(v, |e| {
+                let qi = he.dest(e);
+                let (q, r) = (he.p(qi), he.p(he.org[prev(e) as usize]));
+                normal += (q - p).cross(&(r - p));
+                let w = self.areas[qi as usize];
+                centroid += w * q.coords;
+                weight += w;
+            });
+            let Some(n) = normal.try_normalize(0.0) else {
+                continue;
+            };
+            if weight <= 0.0 {
+                continue;
+            }
+            let u = centroid / weight - p.coords;
+            let mut t = p + (u - n * n.dot(&u));
+            if project && let Some(proj) = &self.proj {
+                t = proj.project(&t, &n, self.l).unwrap_or(t);
+            }
+            let mut ok = true;
+            he.for_each_out(v, |e| {
+                let (q, r) = (he.p(he.dest(e)), he.p(he.org[prev(e) as usize]));
+                let old = (q - p).cross(&(r - p));
+                let new = (q - t).cross(&(r - t));
+                ok &= normal_ok(&old, &new, &n, 0.0, self.eps);
+            });
+            if ok {
+                self.he.pos[v as usize] = t;
+            }
+        }
+    }
+}
+
+/// A new triangle normal `new` is acceptable if it is not degenerate and stays within the
+/// angle `acos(tau)` of the old normal. An already degenerate old triangle (clusters of
+/// coincident vertices in marching-cubes output) may stay degenerate, or else must face along
+/// `fallback`.
+#[inline]
+fn normal_ok(
+    old: &Vector3<f64>,
+    new: &Vector3<f64>,
+    fallback: &Vector3<f64>,
+    tau: f64,
+    eps: f64,
+) -> bool {
+    let (lo, ln) = (old.norm(), new.norm());
+    if lo <= eps {
+        ln <= eps || new.dot(fallback) > tau * ln
+    } else {
+        ln > eps && new.dot(old) > tau * ln * lo
+    }
 }
 
 /// Edge-connected components, largest (by triangle count) first.
