@@ -158,6 +158,7 @@ pub fn isotropic_remesh_with(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
         tau: params.min_normal_dot,
         eps: 1e-12 * l * l,
         areas: Vec::new(),
+        hints: Vec::new(),
     };
     // Fine input (marching cubes): collapse first, so that the full rounds below work on a
     // mesh already near the target size.
@@ -181,9 +182,9 @@ pub fn isotropic_remesh_with(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
     r.he.to_trimesh()
 }
 
-struct Remesher {
+struct Remesher<'a> {
     he: HeMesh,
-    proj: Option<Projector>,
+    proj: Option<Projector<'a>>,
     hi2: f64,
     lo2: f64,
     l: f64,
@@ -191,9 +192,11 @@ struct Remesher {
     /// Twice the smallest admissible triangle area (mm²).
     eps: f64,
     areas: Vec<f64>,
+    /// Per vertex, the input triangle it was last projected onto (a search hint).
+    hints: Vec<u32>,
 }
 
-impl Remesher {
+impl Remesher<'_> {
     fn edge_len2(&self, h: u32) -> f64 {
         (self.he.p(self.he.org[h as usize]) - self.he.p(self.he.dest(h))).norm_squared()
     }
@@ -385,6 +388,7 @@ impl Remesher {
         let he = &self.he;
         self.areas.clear();
         self.areas.resize(he.pos.len(), 0.0);
+        self.hints.resize(he.pos.len(), NONE);
         for f in 0..he.num_half_edges() / 3 {
             if he.face_alive(f) {
                 let a = he.face_normal(f).norm() / 6.0;
@@ -417,7 +421,9 @@ impl Remesher {
             let u = centroid / weight - p.coords;
             let mut t = p + (u - n * n.dot(&u));
             if project && let Some(proj) = &self.proj {
-                t = proj.project(&t, &n, self.l).unwrap_or(t);
+                t = proj
+                    .project(&t, &n, self.l, 0.05 * self.l, &mut self.hints[v as usize])
+                    .unwrap_or(t);
             }
             let mut ok = true;
             he.for_each_out(v, |e| {
@@ -590,3 +596,4 @@ pub fn triangle_quality_stats(mesh: &TriMesh) -> QualityStats {
     s.mean_edge_mm = e_sum / (3 * n) as f64;
     s
 }
+

@@ -58,7 +58,8 @@ impl HeMesh {
             }
         }
         let nh = org.len();
-        // Outgoing half-edges per vertex (CSR) to find opposites in O(n · valence).
+        // Outgoing half-edges per vertex (CSR) as (destination, half-edge) pairs, to find
+        // opposites with short sequential scans.
         let mut start = vec![0u32; nv + 1];
         for &v in &org {
             start[v as usize + 1] += 1;
@@ -67,25 +68,26 @@ impl HeMesh {
             start[i + 1] += start[i];
         }
         let mut fill = start.clone();
-        let mut outgoing = vec![0u32; nh];
-        for (h, &v) in org.iter().enumerate() {
-            outgoing[fill[v as usize] as usize] = h as u32;
-            fill[v as usize] += 1;
+        let mut outgoing = vec![(0u32, 0u32); nh];
+        for h in 0..nh as u32 {
+            let v = org[h as usize] as usize;
+            outgoing[fill[v] as usize] = (org[next(h) as usize], h);
+            fill[v] += 1;
         }
-        let dest = |h: u32| org[next(h) as usize];
+        drop(fill);
+        let outs = |v: u32| &outgoing[start[v as usize] as usize..start[v as usize + 1] as usize];
         let mut opp = vec![NONE; nh];
         let mut locked = vec![false; nv];
-        for h in 0..nh as u32 {
-            let (a, b) = (org[h as usize], dest(h));
-            let outs_a = &outgoing[start[a as usize] as usize..start[a as usize + 1] as usize];
-            let outs_b = &outgoing[start[b as usize] as usize..start[b as usize + 1] as usize];
-            let same = outs_a.iter().filter(|&&g| dest(g) == b).count();
-            let mut back = outs_b.iter().filter(|&&g| dest(g) == a);
-            match (same, back.next(), back.next()) {
-                (1, Some(&g), None) => opp[h as usize] = g,
-                _ => {
-                    locked[a as usize] = true;
-                    locked[b as usize] = true;
+        for a in 0..nv as u32 {
+            for &(b, h) in outs(a) {
+                let same = outs(a).iter().filter(|e| e.0 == b).count();
+                let mut back = outs(b).iter().filter(|e| e.0 == a);
+                match (same, back.next(), back.next()) {
+                    (1, Some(&(_, g)), None) => opp[h as usize] = g,
+                    _ => {
+                        locked[a as usize] = true;
+                        locked[b as usize] = true;
+                    }
                 }
             }
         }
@@ -95,7 +97,7 @@ impl HeMesh {
             let (s, e) = (start[v] as usize, start[v + 1] as usize);
             valence[v] = (e - s) as u32;
             if s < e {
-                out[v] = outgoing[s];
+                out[v] = outgoing[s].1;
             }
         }
         let live_verts = out.iter().filter(|&&h| h != NONE).count();
