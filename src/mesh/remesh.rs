@@ -597,3 +597,259 @@ pub fn triangle_quality_stats(mesh: &TriMesh) -> QualityStats {
     s
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Octahedron subdivided `levels` times, pushed onto the sphere of radius `r`.
+    fn sphere(r: f64, levels: usize) -> TriMesh {
+        let mut v: Vec<Point3<f64>> = [
+            [1., 0., 0.],
+            [-1., 0., 0.],
+            [0., 1., 0.],
+            [0., -1., 0.],
+            [0., 0., 1.],
+            [0., 0., -1.],
+        ]
+        .map(Point3::from)
+        .to_vec();
+        let mut t: Vec<[u32; 3]> = vec![
+            [0, 2, 4],
+            [2, 1, 4],
+            [1, 3, 4],
+            [3, 0, 4],
+            [2, 0, 5],
+            [1, 2, 5],
+            [3, 1, 5],
+            [0, 3, 5],
+        ];
+        for _ in 0..levels {
+            let mut mid = std::collections::HashMap::new();
+            let mut next = Vec::new();
+            for &[a, b, c] in &t {
+                let mut m = |x: u32, y: u32| {
+                    *mid.entry((x.min(y), x.max(y))).or_insert_with(|| {
+                        v.push(nalgebra::center(&v[x as usize], &v[y as usize]));
+                        v.len() as u32 - 1
+                    })
+                };
+                let (ab, bc, ca) = (m(a, b), m(b, c), m(c, a));
+                next.extend([[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]);
+            }
+            t = next;
+        }
+        for p in &mut v {
+            *p = Point3::from(p.coords.normalize() * r);
+        }
+        TriMesh::new(v, t)
+    }
+
+    /// A flat `n × n` grid of unit squares in z = 0 (an open mesh), normals +z.
+    fn grid(n: u32) -> TriMesh {
+        let mut m = TriMesh::default();
+        for j in 0..=n {
+            for i in 0..=n {
+                m.vertices.push(Point3::new(i as f64, j as f64, 0.0));
+            }
+        }
+        let v = |i: u32, j: u32| i + (n + 1) * j;
+        for j in 0..n {
+            for i in 0..n {
+                m.triangles.push([v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+                m.triangles.push([v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+            }
+        }
+        m
+    }
+
+    /// Closed and manifold with a single fan per vertex, by rebuilding the half-edge mesh.
+    fn assert_closed_manifold(m: &TriMesh) {
+        let he = HeMesh::from_trimesh(m);
+        he.check_invariants();
+        assert!(
+            he.locked.iter().all(|&l| !l),
+            "boundary or non-manifold parts"
+        );
+        assert_eq!(he.live_verts, m.vertices.len(), "unused vertices");
+        assert_eq!(he.live_faces, m.triangles.len(), "dropped triangles");
+        assert!(m.signed_volume_mm3() > 0.0);
+    }
+
+    #[test]
+    fn adjacency_is_unique_and_sorted() {
+        let m = sphere(1.0, 0);
+        let (start, nbrs) = vertex_adjacency(&m);
+        assert_eq!(start.len(), 7);
+        for v in 0..6 {
+            let ring = &nbrs[start[v] as usize..start[v + 1] as usize];
+            assert_eq!(ring.len(), 4);
+            assert!(ring.windows(2).all(|w| w[0] < w[1]));
+            // The antipode (v ^ 1) is the only non-neighbour.
+            assert!(!ring.contains(&(v as u32 ^ 1)) && !ring.contains(&(v as u32)));
+        }
+    }
+
+    #[test]
+    fn taubin_keeps_planes_and_isolated_vertices() {
+        let mut m = grid(6);
+        m.vertices.push(Point3::new(5.0, 5.0, 5.0)); // unreferenced
+        let before = m.clone();
+        taubin_smooth(&mut m, 10, 0.5, -0.53);
+        let n = m.vertices.len() - 1;
+        assert!(m.vertices[..n].iter().all(|p| p.z == 0.0));
+        assert_eq!(m.vertices.last(), before.vertices.last());
+        assert_eq!(m.triangles, before.triangles);
+        // A regular sphere barely changes under Taubin, shrinks under λ only.
+        let s = sphere(10.0, 5);
+        let (mut t, mut l) = (s.clone(), s.clone());
+        taubin_smooth(&mut t, 20, 0.5, -0.53);
+        taubin_smooth(&mut l, 40, 0.5, 0.0);
+        let v0 = s.signed_volume_mm3();
+        let vt = t.signed_volume_mm3() / v0;
+        let vl = l.signed_volume_mm3() / v0;
+        println!("volume ratio: Taubin {vt}, Laplacian {vl}");
+        assert!((vt - 1.0).abs() < 0.005, "Taubin volume ratio {vt}");
+        assert!(
+            vl < 0.98 && (1.0 - vl) > 10.0 * (vt - 1.0).abs(),
+            "Laplacian volume ratio {vl}"
+        );
+    }
+
+    #[test]
+    fn quality_metric() {
+        let s = 3f64.sqrt() / 2.0;
+        let eq = [
+            Point3::origin(),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.5, s, 0.0),
+        ];
+        assert!((triangle_quality(&eq[0], &eq[1], &eq[2]) - 1.0).abs() < 1e-12);
+        let flat = [
+            Point3::origin(),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(2.0, 0.0, 0.0),
+        ];
+        assert_eq!(triangle_quality(&flat[0], &flat[1], &flat[2]), 0.0);
+        let right = TriMesh::new(
+            vec![
+                Point3::origin(),
+                Point3::new(2.0, 0.0, 0.0),
+                Point3::new(0.0, 2.0, 0.0),
+            ],
+            vec![[0, 1, 2]],
+        );
+        let q = triangle_quality_stats(&right);
+        // Area 2, squared edges 4 + 4 + 8: 8√3 / 16.
+        assert!((q.mean_quality - 3f64.sqrt() / 2.0).abs() < 1e-12);
+        assert!((q.min_angle_deg - 45.0).abs() < 1e-9 && (q.max_angle_deg - 90.0).abs() < 1e-9);
+        assert!((q.max_edge_mm - 8f64.sqrt()).abs() < 1e-12 && q.min_edge_mm == 2.0);
+        assert_eq!(q.fraction_below_half, 0.0);
+        assert_eq!(
+            triangle_quality_stats(&TriMesh::default()),
+            QualityStats::default()
+        );
+    }
+
+    #[test]
+    fn components_join_on_edges_only() {
+        // Two triangles sharing a vertex only: two components; a third sharing an edge joins.
+        let v = [
+            [0., 0., 0.],
+            [1., 0., 0.],
+            [0., 1., 0.],
+            [-1., 0., 0.],
+            [0., -1., 0.],
+            [1., 1., 0.],
+        ];
+        let m = TriMesh::new(
+            v.map(Point3::from).to_vec(),
+            vec![[0, 1, 2], [0, 3, 4], [1, 5, 2]],
+        );
+        let c = connected_components(&m);
+        assert_eq!(c.len(), 2);
+        assert_eq!(c[0].triangles, vec![[0, 1, 2], [1, 3, 2]]);
+        assert_eq!(c[0].vertices.len(), 4);
+        assert_eq!(c[1].triangles, vec![[0, 1, 2]]);
+        assert_eq!(c[1].vertices, [v[0], v[3], v[4]].map(Point3::from).to_vec());
+        // A non-manifold edge (three triangles) still joins all of them.
+        let fan = TriMesh::new(
+            v.map(Point3::from).to_vec(),
+            vec![[0, 1, 2], [1, 0, 4], [0, 1, 5]],
+        );
+        assert_eq!(connected_components(&fan).len(), 1);
+    }
+
+    #[test]
+    fn remesh_sphere_closed_regular_and_on_surface() {
+        let input = sphere(10.0, 5); // 8192 triangles, edges ≈ 0.4 mm
+        let out = isotropic_remesh(&input, 1.2, 8);
+        assert_closed_manifold(&out);
+        let q = triangle_quality_stats(&out);
+        assert!(q.mean_quality > 0.9 && q.min_quality > 0.4, "{q:?}");
+        assert!((q.mean_edge_mm / 1.2 - 1.0).abs() < 0.15, "{q:?}");
+        let v = out.signed_volume_mm3() / input.signed_volume_mm3();
+        assert!((v - 1.0).abs() < 1e-6, "volume ratio {v}");
+        // Valence 6 dominates.
+        let he = HeMesh::from_trimesh(&out);
+        let six = he.valence.iter().filter(|&&n| n == 6).count();
+        assert!(six as f64 > 0.6 * out.vertices.len() as f64);
+        // Without the volume offset the vertices lie on the input surface.
+        let mut params = RemeshParams::new(1.2, 8);
+        params.preserve_volume = false;
+        let raw = isotropic_remesh_with(&input, &params);
+        assert_closed_manifold(&raw);
+        assert!(
+            raw.vertices
+                .iter()
+                .all(|p| (p.coords.norm() - 10.0).abs() < 0.01)
+        );
+        let v = raw.signed_volume_mm3() / input.signed_volume_mm3();
+        assert!(v < 1.0 && v > 0.99, "raw volume ratio {v}");
+    }
+
+    #[test]
+    fn remesh_without_projection_still_closed() {
+        let mut params = RemeshParams::new(1.5, 5);
+        params.project_to_input = false;
+        params.preserve_volume = false;
+        let input = sphere(10.0, 4);
+        let out = isotropic_remesh_with(&input, &params);
+        assert_closed_manifold(&out);
+        let v = out.signed_volume_mm3() / input.signed_volume_mm3();
+        assert!((v - 1.0).abs() < 0.03, "volume ratio {v}");
+    }
+
+    #[test]
+    fn open_mesh_keeps_its_boundary() {
+        let input = grid(12);
+        let out = isotropic_remesh(&input, 0.6, 5);
+        // Boundary vertices are locked: all of them are still there, unmoved.
+        let on_rim = |p: &Point3<f64>| p.x == 0.0 || p.y == 0.0 || p.x == 12.0 || p.y == 12.0;
+        let rim_in = input.vertices.iter().filter(|p| on_rim(p)).count();
+        let rim_out = out.vertices.iter().filter(|p| on_rim(p)).count();
+        assert!(rim_out >= rim_in);
+        assert!(out.vertices.iter().all(|p| p.z == 0.0));
+        assert!((out.area_mm2() - 144.0).abs() < 1e-9);
+        assert!(out.triangles.len() > 2 * input.triangles.len());
+        for t in 0..out.triangles.len() {
+            assert!(out.triangle_normal_scaled(t).z > 0.0);
+        }
+    }
+
+    #[test]
+    fn degenerate_arguments() {
+        let s = sphere(1.0, 1);
+        assert_eq!(isotropic_remesh(&s, 0.0, 3), s);
+        assert_eq!(isotropic_remesh(&s, f64::NAN, 3), s);
+        assert_eq!(
+            isotropic_remesh(&TriMesh::default(), 1.0, 3),
+            TriMesh::default()
+        );
+        let mut empty = TriMesh::default();
+        taubin_smooth(&mut empty, 3, 0.5, -0.53);
+        // Tiny sphere, huge target: collapses stop at a valid closed mesh.
+        let out = isotropic_remesh(&sphere(1.0, 3), 10.0, 3);
+        assert_closed_manifold(&out);
+        assert!(out.vertices.len() >= 4);
+    }
+}
