@@ -271,6 +271,11 @@ fn remesh_and_check(
         q.mean_quality
     );
     assert!(q.min_quality > 0.3, "{name}: min quality {}", q.min_quality);
+    let sharpest = sharpest_dihedral(&out);
+    assert!(
+        sharpest > -0.9,
+        "{name}: folded, neighbouring normals dot {sharpest}"
+    );
     (out, q)
 }
 
@@ -574,4 +579,42 @@ fn timing_bone_sized_surface() {
     let again = isotropic_remesh(&input, 1.5, 10);
     println!("second run: {:.0} ms", t0.elapsed().as_secs_f64() * 1e3);
     assert_eq!(out, again);
+}
+
+/// The smallest dot product of the unit normals of two triangles sharing an edge: about −1
+/// where the surface folds back onto itself.
+fn sharpest_dihedral(m: &TriMesh) -> f64 {
+    let mut face_of: HashMap<(u32, u32), usize> = HashMap::new();
+    for (t, tri) in m.triangles.iter().enumerate() {
+        for i in 0..3 {
+            face_of.insert((tri[i], tri[(i + 1) % 3]), t);
+        }
+    }
+    let unit = |t: usize| m.triangle_normal_scaled(t).normalize();
+    face_of
+        .iter()
+        .map(|(&(a, b), &t)| unit(t).dot(&unit(face_of[&(b, a)])))
+        .fold(1.0, f64::min)
+}
+
+#[test]
+fn curved_cartilage_cap_with_sharp_rim_does_not_fold() {
+    // A spherical cap shell 1.5 mm thick (radius 25 mm) cut by a plane: a curved sheet like
+    // femoral cartilage, with a 53° knife edge along the cut where the outer sphere meets it.
+    let shell = |p: Point3<f64>| ((p.coords.norm() - 25.0).abs() - 0.75).max(15.0 - p.z);
+    let input = marching_tets(
+        shell,
+        Point3::new(-22.0, -22.0, 13.0),
+        Point3::new(22.0, 22.0, 27.0),
+        MRI_SPACING,
+    );
+    let (out, _) = remesh_and_check("cartilage cap 1.5 mm L=0.8", &input, 0.8, 0.01);
+    // Neighbouring normals may differ by the rim's 127°, never by a fold's 180°.
+    let sharpest = sharpest_dihedral(&out);
+    println!("cartilage cap: sharpest dihedral, normals dot {sharpest:.3}");
+    assert!(
+        sharpest > -0.9,
+        "folded: neighbouring normals dot {sharpest}"
+    );
+    assert!(out.triangles.len() as f64 / out.area_mm2() > 2.6);
 }
