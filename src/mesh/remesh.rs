@@ -104,10 +104,12 @@ pub struct RemeshParams {
     pub relax_substeps: usize,
     /// Project relaxed vertices back to the nearest point of the input surface.
     pub project_to_input: bool,
-    /// A collapse, flip or relaxation is refused if it turns a triangle's unit normal so that
+    /// A collapse or flip is refused if it turns a triangle's unit normal so that
     /// `new · old` falls below this (0.5 = 60°); stops folding through thin sheets.
+    /// (A relaxation step is refused if it turns any normal by 90° or more.)
     pub min_normal_dot: f64,
-    /// At most this many collapse-only passes first, while the input is much finer than L.
+    /// At most this many collapse-only passes first, while the input is much finer than L
+    /// (none when `iterations` is 0).
     pub max_precollapse_passes: usize,
     /// Finally offset all vertices along their normals by the uniform distance that restores
     /// the input's enclosed volume: flat triangles between vertices on a convex surface cut
@@ -121,7 +123,7 @@ impl RemeshParams {
         RemeshParams {
             target_edge_mm,
             iterations,
-            relax_substeps: 3,
+            relax_substeps: 2,
             project_to_input: true,
             min_normal_dot: 0.5,
             max_precollapse_passes: 10,
@@ -134,10 +136,12 @@ impl RemeshParams {
 /// towards valence 6, relax tangentially; towards near-equilateral triangles with edges of
 /// `target_edge_mm`. Keeps a closed manifold mesh closed and manifold.
 ///
-/// Vertices are projected back onto the input surface, which preserves the enclosed volume
-/// to the chordal error of the new triangles. Edges on a boundary or shared by more than two
-/// triangles, and pinched vertices, are left untouched. Deterministic. The result is
-/// compacted (no unused vertices). A non-positive or non-finite target returns a copy.
+/// Relaxed vertices are projected back onto the nearest point of the input surface (on the
+/// side facing the same way, so thin sheets cannot fold through), and a final normal offset
+/// of about 0.01 mm restores the input's enclosed volume (see [`RemeshParams`]). Edges on a
+/// boundary or shared by more than two triangles, and pinched vertices, are left untouched.
+/// Deterministic (no randomness, index order). The result is compacted (no unused
+/// vertices). A non-positive or non-finite target, or an empty mesh, returns a copy.
 pub fn isotropic_remesh(mesh: &TriMesh, target_edge_mm: f64, iterations: usize) -> TriMesh {
     isotropic_remesh_with(mesh, &RemeshParams::new(target_edge_mm, iterations))
 }
@@ -162,7 +166,12 @@ pub fn isotropic_remesh_with(mesh: &TriMesh, params: &RemeshParams) -> TriMesh {
     };
     // Fine input (marching cubes): collapse first, so that the full rounds below work on a
     // mesh already near the target size.
-    for _ in 0..params.max_precollapse_passes {
+    let precollapse = if params.iterations > 0 {
+        params.max_precollapse_passes
+    } else {
+        0
+    };
+    for _ in 0..precollapse {
         let faces = r.he.live_faces;
         if r.collapse_short_edges() * 50 < faces {
             break;
