@@ -863,15 +863,3 @@ mod tests {
     }
 }
 
-/// Triangle shape statistics. Quality = 4√3·area / Σ edge² (1 for equilateral).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct QualityStats {
-    pub min_quality: f64,
-    pub mean_quality: f64,
-    pub mean_edge_mm: f64,
-}
-
-pub fn triangle_quality_stats(mesh: &TriMesh) -> QualityStats {
-    let _ = mesh;
-    QualityStats::default()
-}
