@@ -346,6 +346,11 @@ fn finish_model(
     source: SourceInfo,
     side: Option<Side>,
 ) -> (KneeModel, ImportReport) {
+    // Held as they will be stored, so the model in memory is the model on disk.
+    let meshes: BTreeMap<Structure, TriMesh> = meshes
+        .into_iter()
+        .map(|(s, m)| (s, m.to_stl_precision()))
+        .collect();
     let mut warnings = Vec::new();
     let detected = detect_side(&meshes);
     let (side, side_method) = match (side, &detected) {

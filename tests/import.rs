@@ -133,26 +133,10 @@ fn the_model_directory_round_trips() {
     let path = dir.path().join("model");
     model.save(&path).unwrap();
     let loaded = KneeModel::load(&path).unwrap();
-    // STL stores f32: the first save rounds vertices once, after which saving is exact.
-    assert_eq!(loaded.file.side, model.file.side);
-    assert_eq!(loaded.meshes.len(), model.meshes.len());
+    // Meshes are held at the precision binary STL stores, so the round trip is exact.
+    assert_eq!(loaded, *model);
     loaded.save(&path).unwrap();
-    let again = KneeModel::load(&path).unwrap();
-    assert_eq!(again, loaded);
-    for (s, mesh) in &model.meshes {
-        let l = &loaded.meshes[s];
-        assert_eq!(l.triangles, mesh.triangles, "{s}: connectivity survives");
-        let worst = mesh
-            .vertices
-            .iter()
-            .zip(&l.vertices)
-            .map(|(a, b)| (a - b).norm())
-            .fold(0.0, f64::max);
-        assert!(
-            worst < 1e-4,
-            "{s}: vertices within f32 rounding ({worst} mm)"
-        );
-    }
+    assert_eq!(KneeModel::load(&path).unwrap(), *model);
 }
 
 #[test]

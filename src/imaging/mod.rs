@@ -45,7 +45,12 @@ impl IndexToWorld {
 
     /// Check the map is usable: finite, and the directions span 3D.
     pub fn validate(&self) -> Result<()> {
-        if !self.origin.iter().chain(self.directions.iter()).all(|v| v.is_finite()) {
+        if !self
+            .origin
+            .iter()
+            .chain(self.directions.iter())
+            .all(|v| v.is_finite())
+        {
             crate::bail!("index-to-world map has non-finite values");
         }
         let spacing = self.spacing_mm();

@@ -106,6 +106,32 @@ impl TriMesh {
         }
     }
 
+    /// The mesh as binary STL stores it: coordinates rounded to f32, vertices numbered in the
+    /// order the triangles first use them (unused ones dropped), so that writing and reading
+    /// it back gives exactly this mesh.
+    pub fn to_stl_precision(&self) -> TriMesh {
+        let mut new_index = vec![u32::MAX; self.vertices.len()];
+        let mut vertices = Vec::with_capacity(self.vertices.len());
+        let triangles = self
+            .triangles
+            .iter()
+            .map(|t| {
+                t.map(|v| {
+                    let slot = &mut new_index[v as usize];
+                    if *slot == u32::MAX {
+                        *slot = vertices.len() as u32;
+                        vertices.push(self.vertices[v as usize].map(|c| c as f32 as f64));
+                    }
+                    *slot
+                })
+            })
+            .collect();
+        TriMesh {
+            vertices,
+            triangles,
+        }
+    }
+
     /// Apply `f` to every vertex (a rigid motion, a scaling, a mirror). A map with negative
     /// determinant (a mirror) should be followed by [`TriMesh::flip`] to stay outward.
     pub fn transform(&mut self, f: impl Fn(&Point3<f64>) -> Point3<f64>) {

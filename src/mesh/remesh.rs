@@ -862,4 +862,3 @@ mod tests {
         assert!(out.vertices.len() >= 4);
     }
 }
-

@@ -423,3 +423,161 @@ pub fn write_directory_atomically(
 /// A file kneesim writes into every output directory that is not a model directory, so
 /// that re-running a command may replace it.
 pub const OUTPUT_MARKER: &str = ".kneesim-output";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(name: &str) -> StructureEntry {
+        StructureEntry {
+            mesh: format!("meshes/{name}.stl"),
+            label: Some(1),
+            triangles: 12,
+            vertices: 8,
+            area_mm2: 6.0,
+            volume_mm3: 1.0,
+            voxel_volume_mm3: None,
+        }
+    }
+
+    fn sample() -> ModelFile {
+        let structures = Structure::ALL
+            .into_iter()
+            .filter(|s| s.is_required())
+            .map(|s| (s, entry(s.name())))
+            .collect();
+        ModelFile {
+            schema_version: SCHEMA_VERSION,
+            name: "sample".into(),
+            side: Side::Left,
+            source: None,
+            structures,
+            landmarks: [(
+                "Lepi".to_string(),
+                Landmark {
+                    position_mm: [0.1, -2.0 / 3.0, 1e-7],
+                    source: PointSource::User,
+                },
+            )]
+            .into(),
+            ligaments: vec![Ligament {
+                name: "my graft".into(),
+                path: vec![
+                    Attachment {
+                        body: Body::Femur,
+                        position_mm: [1.0, 2.0, 3.0],
+                        source: PointSource::User,
+                    },
+                    Attachment {
+                        body: Body::Fibula,
+                        position_mm: [-1.0, 0.5, -30.25],
+                        source: PointSource::Automatic,
+                    },
+                ],
+                stiffness_n_per_strain: 3500.0,
+                reference_strain: -0.24,
+                transition_strain: 0.06,
+                enabled: false,
+            }],
+            contact: ContactParameters {
+                law: ContactLaw::ElasticFoundation,
+                ..Default::default()
+            },
+        }
+    }
+
+    #[test]
+    fn model_toml_round_trips_every_field() {
+        let model = sample();
+        let text = model.to_toml();
+        assert_eq!(ModelFile::parse(&text).unwrap(), model, "{text}");
+        assert!(text.contains("side = \"left\""));
+        assert!(text.contains("law = \"elastic-foundation\""));
+    }
+
+    #[test]
+    fn defaults_fill_what_a_minimal_file_leaves_out() {
+        let mut text = String::from("schema_version = 1\nside = \"right\"\n");
+        for s in Structure::ALL.into_iter().filter(|s| s.is_required()) {
+            text += &format!(
+                "[structures.{s}]\nmesh = \"m/{s}.obj\"\ntriangles = 0\nvertices = 0\narea_mm2 = 0\nvolume_mm3 = 0\n"
+            );
+        }
+        text += "[[ligaments]]\nname = \"aACL\"\nstiffness_n_per_strain = 3500\nreference_strain = 0.06\n\
+                 path = [{ body = \"femur\", position_mm = [0, 0, 0] }, { body = \"tibia\", position_mm = [0, 0, -30] }]\n";
+        let m = ModelFile::parse(&text).unwrap();
+        assert_eq!(m.contact, ContactParameters::default());
+        assert_eq!(m.contact.stiffness_n_per_mm_p, 500.0);
+        let lig = &m.ligaments[0];
+        assert_eq!(lig.transition_strain, 0.06);
+        assert!(lig.enabled);
+        assert_eq!(lig.path[1].source, PointSource::Automatic);
+    }
+
+    #[test]
+    fn invalid_files_are_refused_with_one_line() {
+        let good = sample().to_toml();
+        for (bad, needle) in [
+            (
+                good.replace(
+                    "stiffness_n_per_strain = 3500.0",
+                    "stiffness_n_per_strain = nan",
+                ),
+                "non-finite",
+            ),
+            (
+                good.replace("name = \"my graft\"", "nme = \"my graft\""),
+                "unknown field `nme`",
+            ),
+            (
+                good.replace("schema_version = 1", "schema_version = 2"),
+                "schema_version 2",
+            ),
+            (
+                good.replace("poisson_ratio = 0.45", "poisson_ratio = 0.5"),
+                "poisson_ratio",
+            ),
+            (
+                good.replace("[structures.femur]", "[structures.femurr]"),
+                "femurr",
+            ),
+        ] {
+            let err = ModelFile::parse(&bad).unwrap_err().to_string();
+            assert!(err.contains(needle), "{needle}: {err}");
+            assert!(!err.contains('\n'), "one line: {err}");
+        }
+    }
+
+    #[test]
+    fn an_unrelated_directory_is_never_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("precious");
+        std::fs::create_dir_all(&target).unwrap();
+        std::fs::write(target.join("thesis.tex"), "years of work").unwrap();
+        let err = write_directory_atomically(&target, |_| Ok(())).unwrap_err();
+        assert!(err.to_string().contains("refusing"), "{err}");
+        assert!(target.join("thesis.tex").exists());
+        // A failing fill leaves neither the target nor a temporary directory.
+        let fresh = dir.path().join("fresh");
+        let err = write_directory_atomically(&fresh, |tmp| {
+            std::fs::write(tmp.join("half"), "x").unwrap();
+            Err(Error::invalid("boom"))
+        });
+        assert!(err.is_err());
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("precious")]);
+        // An earlier output is replaced whole.
+        write_directory_atomically(&fresh, |tmp| {
+            std::fs::write(tmp.join(MODEL_FILE), "a").map_err(|e| Error::io(tmp, e))
+        })
+        .unwrap();
+        write_directory_atomically(&fresh, |tmp| {
+            std::fs::write(tmp.join("other"), "b").map_err(|e| Error::io(tmp, e))
+        })
+        .unwrap();
+        assert!(!fresh.join(MODEL_FILE).exists() && fresh.join("other").exists());
+    }
+}
