@@ -12,6 +12,7 @@ pub mod anatomy;
 pub mod error;
 pub mod imaging;
 pub mod import;
+pub mod mechanics;
 pub mod mesh;
 pub mod model;
 pub mod structures;

@@ -1,0 +1,9 @@
+//! Mechanics laws of the knee model: ligament and capsule tension ([`ligament`], paper
+//! §2.3.1) and cartilage contact ([`contact`], paper §2.3.2).
+//!
+//! Everything here is a function of poses and parameters, with no solver state beyond the
+//! contact's warm start: forces in N, lengths in mm, energies in N·mm, moments in N·mm. Every
+//! law provides its potential energy beside its forces, so that a static pose can be found as
+//! the minimum of the total potential energy (see `ARCHITECTURE.md`).
+
+pub mod ligament;
