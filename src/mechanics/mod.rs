@@ -6,4 +6,5 @@
 //! law provides its potential energy beside its forces, so that a static pose can be found as
 //! the minimum of the total potential energy (see `ARCHITECTURE.md`).
 
+pub mod contact;
 pub mod ligament;

@@ -1,0 +1,513 @@
+//! Cartilage contact between the femoral cartilage (moving with the femur) and the medial
+//! and lateral tibial cartilage plates (moving with the tibia), paper §2.3.2.
+//!
+//! **Proximity** ([`proximity`]): every plate vertex gets a penetration δ_i ≥ 0, the distance
+//! along its inward normal to the femoral surface when it is inside the femoral cartilage
+//! (ray casts against a BVH with a per-vertex warm start; chosen over a precomputed
+//! signed-distance grid by measurement, see `benches/contact.rs`).
+//!
+//! **Laws** (chosen by [`ContactLaw`] in `model.toml`):
+//!
+//! * [`ContactLaw::Impact`] (paper §2.3.2, Eq. 4), one contact patch per compartment. With
+//!   δ the patch's maximum penetration, F = k δ^p + C δ̇ STEP(δ; 0 → 0, δc → 1), clamped at
+//!   F ≥ 0 (no adhesion). STEP is ADAMS' cubic step. The paper prints −δ̇ C h with ADAMS'
+//!   convention, where the rate is that of the gap; here δ̇ is the rate of penetration, so the
+//!   damping resists approach. The force acts at the centre of pressure — the centroid of
+//!   the vertices in contact weighted by δ_i A_i — along the δ_i A_i-weighted mean of the
+//!   plates' inward normals (the directions along which the depths are measured; unlike the
+//!   femoral triangle normals they do not jump as a ray crosses a femoral edge). Since δ is
+//!   a maximum, the force does not change with mesh density. Energy U = k δ^(p+1)/(p+1).
+//!   That energy is only piecewise smooth in the pose (the deepest vertex changes); its
+//!   gradient is k δ^p along the deepest vertex's normal at that vertex, which coincides
+//!   with the force above when the patch is symmetric about its deepest point (and is close
+//!   for conforming surfaces). Use the energy as the merit function, the force and moment as
+//!   the generalised force.
+//! * [`ContactLaw::ElasticFoundation`] (Bei & Fregly 2004): each vertex in contact carries
+//!   the pressure P_i = K δ_i / h with K = E(1 − ν)/((1 + ν)(1 − 2ν)) and h the plate's
+//!   combined cartilage thickness, on its area A_i (a third of the triangles around it),
+//!   along its inward normal. Energy ½ K δ_i² A_i / h summed. No damping.
+//!
+//! Forces and moments are reported on the tibia; the femur gets the opposite force and
+//! moment (about the same point).
+
+pub mod proximity;
+
+use crate::model::{ContactLaw, ContactParameters, KneeModel};
+use crate::structures::Structure;
+use crate::{Error, Result};
+use nalgebra::{Isometry3, Point3, Vector3};
+pub use proximity::{CartilagePlate, CartilageSurface};
+
+/// Default h of the elastic-foundation law: tibial plus femoral cartilage, each about 2 mm
+/// thick where they meet.
+pub const DEFAULT_COMBINED_THICKNESS_MM: f64 = 4.0;
+
+/// Rays look this far for the femoral surface; deeper points count as not in contact. Larger
+/// than any penetration a solver should visit; a point beyond the femoral cartilage shell
+/// (thinner than this) is not inside it anyway.
+pub const SEARCH_DEPTH_MM: f64 = 10.0;
+
+/// The two tibiofemoral compartments, each with its own contact patch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Compartment {
+    Medial,
+    Lateral,
+}
+
+impl Compartment {
+    pub const ALL: [Compartment; 2] = [Compartment::Medial, Compartment::Lateral];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Compartment::Medial => "medial",
+            Compartment::Lateral => "lateral",
+        }
+    }
+
+    /// Index into the arrays returned by [`TibiofemoralContact::evaluate`].
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The tibial cartilage structure of this compartment.
+    pub fn structure(self) -> Structure {
+        match self {
+            Compartment::Medial => Structure::MedialTibialCartilage,
+            Compartment::Lateral => Structure::LateralTibialCartilage,
+        }
+    }
+}
+
+/// Poses of the two bodies: each maps its body's frame (where its meshes are given) to world.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyPoses {
+    pub femur: Isometry3<f64>,
+    pub tibia: Isometry3<f64>,
+}
+
+impl BodyPoses {
+    pub fn identity() -> Self {
+        BodyPoses {
+            femur: Isometry3::identity(),
+            tibia: Isometry3::identity(),
+        }
+    }
+}
+
+/// Where the impact law's δ̇ comes from. It only feeds the damping term and vanishes at static
+/// equilibrium.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum DepthRate {
+    /// δ̇ = 0: quasi-static evaluation.
+    #[default]
+    Static,
+    /// δ̇ supplied by the caller, mm/s (positive while penetrating).
+    Given { mm_per_s: f64 },
+    /// (δ − δ_previous)/dt from the patch's previous evaluation (0 at the first one). Every
+    /// evaluation updates δ_previous, so use this only when stepping in time.
+    FromPrevious { dt_s: f64 },
+}
+
+/// The contact of one compartment at one pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PatchContact {
+    /// Penetration of each plate vertex, mm; 0 where not in contact (for heatmaps).
+    pub penetration_mm: Vec<f64>,
+    /// Contact pressure of each plate vertex, MPa (N/mm²): K δ_i/h for the elastic
+    /// foundation; for the impact law its force shared out in proportion to δ_i, i.e.
+    /// F δ_i / Σ δ_j A_j, so that Σ P_i A_i = F. 0 where not in contact.
+    pub pressure_mpa: Vec<f64>,
+    /// Total contact force on the tibia, N (world). The femur gets the opposite.
+    pub force_on_tibia_n: Vector3<f64>,
+    /// Moment of the contact forces on the tibia about the requested point, N·mm (world).
+    pub moment_on_tibia_nmm: Vector3<f64>,
+    pub max_penetration_mm: f64,
+    /// Sum of the areas of the vertices in contact, mm².
+    pub contact_area_mm2: f64,
+    /// The δ_i A_i-weighted centroid of the vertices in contact (world mm); `None` without
+    /// contact. For the elastic foundation this is the pressure-weighted centroid.
+    pub centre_of_pressure_mm: Option<Point3<f64>>,
+    /// Elastic (static) energy, N·mm.
+    pub energy_nmm: f64,
+    /// The δ̇ used for the damping term, mm/s.
+    pub penetration_rate_mm_per_s: f64,
+}
+
+impl PatchContact {
+    fn none(vertices: usize) -> Self {
+        PatchContact {
+            penetration_mm: vec![0.0; vertices],
+            pressure_mpa: vec![0.0; vertices],
+            force_on_tibia_n: Vector3::zeros(),
+            moment_on_tibia_nmm: Vector3::zeros(),
+            max_penetration_mm: 0.0,
+            contact_area_mm2: 0.0,
+            centre_of_pressure_mm: None,
+            energy_nmm: 0.0,
+            penetration_rate_mm_per_s: 0.0,
+        }
+    }
+
+    pub fn force_on_femur_n(&self) -> Vector3<f64> {
+        -self.force_on_tibia_n
+    }
+
+    /// Moment on the femur about the same point as [`PatchContact::moment_on_tibia_nmm`].
+    pub fn moment_on_femur_nmm(&self) -> Vector3<f64> {
+        -self.moment_on_tibia_nmm
+    }
+
+    /// Mean pressure over the contact area, MPa (0 without contact).
+    pub fn mean_pressure_mpa(&self) -> f64 {
+        if self.contact_area_mm2 > 0.0 {
+            self.force_on_tibia_n.norm() / self.contact_area_mm2
+        } else {
+            0.0
+        }
+    }
+}
+
+/// ADAMS' STEP(x, x0, h0, x1, h1): h0 for x ≤ x0, h1 for x ≥ x1, a cubic with zero slope at
+/// both ends between them. With x1 ≤ x0 it is a plain step at x0.
+pub fn step(x: f64, x0: f64, h0: f64, x1: f64, h1: f64) -> f64 {
+    if x <= x0 {
+        h0
+    } else if x >= x1 {
+        h1
+    } else {
+        let s = (x - x0) / (x1 - x0);
+        h0 + (h1 - h0) * s * s * (3.0 - 2.0 * s)
+    }
+}
+
+/// Paper Eq. 4 for a patch of maximum penetration `depth_mm` and penetration rate
+/// `rate_mm_per_s`: k δ^p + C δ̇ STEP(δ, 0, 0, δc, 1), at least 0; 0 without penetration.
+pub fn impact_force_n(depth_mm: f64, rate_mm_per_s: f64, params: &ContactParameters) -> f64 {
+    if depth_mm.is_nan() || depth_mm <= 0.0 {
+        return 0.0;
+    }
+    let elastic = params.stiffness_n_per_mm_p * depth_mm.powf(params.exponent);
+    let damping = params.damping_n_s_per_mm
+        * rate_mm_per_s
+        * step(depth_mm, 0.0, 0.0, params.full_damping_depth_mm, 1.0);
+    (elastic + damping).max(0.0)
+}
+
+/// U = k δ^(p+1)/(p+1), the energy of the elastic part of Eq. 4, N·mm.
+pub fn impact_energy_nmm(depth_mm: f64, params: &ContactParameters) -> f64 {
+    if depth_mm.is_nan() || depth_mm <= 0.0 {
+        return 0.0;
+    }
+    let p1 = params.exponent + 1.0;
+    params.stiffness_n_per_mm_p * depth_mm.powf(p1) / p1
+}
+
+/// K = E(1 − ν)/((1 + ν)(1 − 2ν)) of the elastic foundation, MPa (Bei & Fregly 2004).
+pub fn foundation_modulus_mpa(params: &ContactParameters) -> f64 {
+    let (e, nu) = (params.youngs_modulus_mpa, params.poisson_ratio);
+    e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu))
+}
+
+fn check_parameters(params: &ContactParameters) -> Result<()> {
+    let c = params;
+    let all = [
+        c.stiffness_n_per_mm_p,
+        c.exponent,
+        c.damping_n_s_per_mm,
+        c.full_damping_depth_mm,
+        c.youngs_modulus_mpa,
+        c.poisson_ratio,
+    ];
+    if !all.iter().all(|v| v.is_finite() && *v >= 0.0) || c.poisson_ratio >= 0.5 {
+        crate::bail!("contact parameters must be finite and ≥ 0, with poisson_ratio < 0.5");
+    }
+    Ok(())
+}
+
+fn isometry_is_finite(m: &Isometry3<f64>) -> bool {
+    m.translation
+        .vector
+        .iter()
+        .chain(m.rotation.coords.iter())
+        .all(|v| v.is_finite())
+}
+
+/// Evaluate the contact of one plate with the femoral surface: penetrations, force and
+/// moment (about `moment_about`, world mm) on the tibia, energy. Updates the plate's warm
+/// start and previous depth.
+pub fn evaluate_patch(
+    surface: &CartilageSurface,
+    plate: &mut CartilagePlate,
+    poses: &BodyPoses,
+    params: &ContactParameters,
+    rate: DepthRate,
+    moment_about: &Point3<f64>,
+) -> Result<PatchContact> {
+    check_parameters(params)?;
+    if !isometry_is_finite(&poses.femur)
+        || !isometry_is_finite(&poses.tibia)
+        || !moment_about.coords.iter().all(|v| v.is_finite())
+    {
+        crate::bail!("contact: a pose or the moment point is not finite");
+    }
+    let tibia_in_femur = poses.femur.inv_mul(&poses.tibia);
+    let penetration_mm = plate.penetrations(surface, &tibia_in_femur, SEARCH_DEPTH_MM);
+
+    // Sums over the vertices in contact, in the tibia's frame; w_i = δ_i A_i.
+    let centre = poses.tibia.inverse_transform_point(moment_about);
+    let (normals, areas, vertices) = (
+        plate.vertex_normals(),
+        plate.vertex_areas_mm2(),
+        &plate.mesh().vertices,
+    );
+    let mut w_sum = 0.0;
+    let mut w_point = Vector3::zeros();
+    let mut w_normal = Vector3::zeros();
+    let mut w_moment = Vector3::zeros();
+    let mut w_depth = 0.0;
+    let mut area = 0.0;
+    let mut max_depth: f64 = 0.0;
+    for (i, &d) in penetration_mm.iter().enumerate().filter(|(_, d)| **d > 0.0) {
+        let w = d * areas[i];
+        w_sum += w;
+        w_point += w * vertices[i].coords;
+        w_normal += w * normals[i];
+        w_moment += (vertices[i] - centre).cross(&(-w * normals[i]));
+        w_depth += w * d;
+        area += areas[i];
+        max_depth = max_depth.max(d);
+    }
+
+    let previous = plate.previous_max_depth_mm();
+    plate.set_previous_max_depth_mm(max_depth);
+    let rate_mm_per_s = match rate {
+        DepthRate::Static => 0.0,
+        DepthRate::Given { mm_per_s } => mm_per_s,
+        DepthRate::FromPrevious { dt_s } => match previous {
+            Some(before) if dt_s > 0.0 => (max_depth - before) / dt_s,
+            _ => 0.0,
+        },
+    };
+    if !rate_mm_per_s.is_finite() {
+        crate::bail!("contact: the penetration rate is not finite");
+    }
+    let n = penetration_mm.len();
+    if w_sum <= 0.0 {
+        return Ok(PatchContact {
+            penetration_mm,
+            penetration_rate_mm_per_s: rate_mm_per_s,
+            ..PatchContact::none(n)
+        });
+    }
+
+    let cop = Point3::from(w_point / w_sum);
+    // `pressure_per_mm` is P_i/δ_i, the same for every vertex.
+    let (force, moment, energy, pressure_per_mm) = match params.law {
+        ContactLaw::Impact => {
+            let direction = -w_normal.try_normalize(0.0).unwrap_or_else(Vector3::zeros);
+            let magnitude = impact_force_n(max_depth, rate_mm_per_s, params);
+            let force = magnitude * direction;
+            let energy = impact_energy_nmm(max_depth, params);
+            (
+                force,
+                (cop - centre).cross(&force),
+                energy,
+                magnitude / w_sum,
+            )
+        }
+        ContactLaw::ElasticFoundation => {
+            let k_over_h = foundation_modulus_mpa(params) / plate.thickness_mm();
+            let energy = 0.5 * k_over_h * w_depth;
+            (-k_over_h * w_normal, k_over_h * w_moment, energy, k_over_h)
+        }
+    };
+    let pressure_mpa = penetration_mm.iter().map(|d| pressure_per_mm * d).collect();
+    let rotation = poses.tibia.rotation;
+    Ok(PatchContact {
+        penetration_mm,
+        pressure_mpa,
+        force_on_tibia_n: rotation * force,
+        moment_on_tibia_nmm: rotation * moment,
+        max_penetration_mm: max_depth,
+        contact_area_mm2: area,
+        centre_of_pressure_mm: Some(poses.tibia * cop),
+        energy_nmm: energy,
+        penetration_rate_mm_per_s: rate_mm_per_s,
+    })
+}
+
+/// The femoral cartilage against both tibial plates, with one set of parameters.
+#[derive(Debug)]
+pub struct TibiofemoralContact {
+    surface: CartilageSurface,
+    plates: [CartilagePlate; 2],
+    params: ContactParameters,
+}
+
+impl TibiofemoralContact {
+    /// From meshes in their bodies' frames (femoral cartilage in the femur's, the plates in
+    /// the tibia's) and h for both plates.
+    pub fn new(
+        femoral: crate::mesh::TriMesh,
+        medial: crate::mesh::TriMesh,
+        lateral: crate::mesh::TriMesh,
+        params: ContactParameters,
+        thickness_mm: f64,
+    ) -> Result<Self> {
+        check_parameters(&params)?;
+        Ok(TibiofemoralContact {
+            surface: CartilageSurface::new(femoral)?,
+            plates: [
+                CartilagePlate::new(medial, thickness_mm)?,
+                CartilagePlate::new(lateral, thickness_mm)?,
+            ],
+            params,
+        })
+    }
+
+    /// From a model directory, with its `[contact]` parameters and
+    /// [`DEFAULT_COMBINED_THICKNESS_MM`]. The meshes stay as the model stores them (MRI world
+    /// mm), so each body's frame is the imaged pose: identity poses reproduce the MRI.
+    pub fn from_model(model: &KneeModel) -> Result<Self> {
+        let mesh = |s: Structure| {
+            model
+                .mesh(s)
+                .cloned()
+                .ok_or_else(|| Error::invalid(format!("the model has no {s} mesh")))
+        };
+        Self::new(
+            mesh(Structure::FemoralCartilage)?,
+            mesh(Compartment::Medial.structure())?,
+            mesh(Compartment::Lateral.structure())?,
+            model.file.contact.clone(),
+            DEFAULT_COMBINED_THICKNESS_MM,
+        )
+    }
+
+    pub fn surface(&self) -> &CartilageSurface {
+        &self.surface
+    }
+
+    pub fn plate(&self, compartment: Compartment) -> &CartilagePlate {
+        &self.plates[compartment.index()]
+    }
+
+    pub fn parameters(&self) -> &ContactParameters {
+        &self.params
+    }
+
+    /// Forget the warm starts and previous depths of both plates.
+    pub fn reset(&mut self) {
+        self.plates.iter_mut().for_each(CartilagePlate::reset);
+    }
+
+    /// Both compartments at `poses`, indexed by [`Compartment::index`]; `rates` likewise.
+    pub fn evaluate(
+        &mut self,
+        poses: &BodyPoses,
+        moment_about: &Point3<f64>,
+        rates: [DepthRate; 2],
+    ) -> Result<[PatchContact; 2]> {
+        let [medial, lateral] = &mut self.plates;
+        Ok([
+            evaluate_patch(
+                &self.surface,
+                medial,
+                poses,
+                &self.params,
+                rates[0],
+                moment_about,
+            )?,
+            evaluate_patch(
+                &self.surface,
+                lateral,
+                poses,
+                &self.params,
+                rates[1],
+                moment_about,
+            )?,
+        ])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_is_a_smooth_cubic_between_its_ends() {
+        assert_eq!(step(-1.0, 0.0, 0.0, 0.01, 1.0), 0.0);
+        assert_eq!(step(0.0, 0.0, 0.0, 0.01, 1.0), 0.0);
+        assert_eq!(step(0.02, 0.0, 0.0, 0.01, 1.0), 1.0);
+        assert!((step(0.005, 0.0, 0.0, 0.01, 1.0) - 0.5).abs() < 1e-12);
+        assert!((step(0.0025, 0.0, 0.0, 0.01, 1.0) - 0.15625).abs() < 1e-12);
+        // Zero slope at both ends.
+        let h = 1e-7;
+        assert!((step(0.01 - h, 0.0, 0.0, 0.01, 1.0) - 1.0).abs() < 1e-9);
+        assert!(step(h, 0.0, 0.0, 0.01, 1.0) < 1e-9);
+        // δc = 0: a plain step.
+        assert_eq!(step(1e-9, 0.0, 0.0, 0.0, 1.0), 1.0);
+    }
+
+    #[test]
+    fn impact_law_values_and_damping_sign() {
+        let p = ContactParameters::default();
+        // 500 · 0.25^1.5 = 62.5 N; U = 500 · 0.25^2.5 / 2.5 = 6.25 N·mm.
+        assert!((impact_force_n(0.25, 0.0, &p) - 62.5).abs() < 1e-9);
+        assert!((impact_energy_nmm(0.25, &p) - 6.25).abs() < 1e-9);
+        assert_eq!(impact_force_n(0.0, 100.0, &p), 0.0);
+        assert_eq!(impact_force_n(-0.1, 0.0, &p), 0.0);
+        assert_eq!(impact_force_n(f64::NAN, 0.0, &p), 0.0);
+        // Penetrating at 100 mm/s beyond δc adds C δ̇ = 0.5 N; half of it at δc/2.
+        assert!((impact_force_n(0.25, 100.0, &p) - 63.0).abs() < 1e-9);
+        let half = impact_force_n(0.005, 100.0, &p) - impact_force_n(0.005, 0.0, &p);
+        assert!((half - 0.25).abs() < 1e-12);
+        // Fast separation cannot pull the bodies together.
+        assert_eq!(impact_force_n(0.001, -1e6, &p), 0.0);
+        // dU/dδ = F.
+        let h = 1e-6;
+        let du = (impact_energy_nmm(0.3 + h, &p) - impact_energy_nmm(0.3 - h, &p)) / (2.0 * h);
+        assert!((du - impact_force_n(0.3, 0.0, &p)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn foundation_modulus_of_bei_and_fregly() {
+        // 10 · 0.55 / (1.45 · 0.1) = 37.931 MPa.
+        let k = foundation_modulus_mpa(&ContactParameters::default());
+        assert!((k - 37.931_034_482_758_6).abs() < 1e-9, "{k}");
+    }
+
+    #[test]
+    fn invalid_parameters_are_errors() {
+        let tri = crate::mesh::TriMesh::new(
+            vec![
+                Point3::origin(),
+                Point3::new(1.0, 0.0, 0.0),
+                Point3::new(0.0, 1.0, 0.0),
+            ],
+            vec![[0, 1, 2]],
+        );
+        let params = ContactParameters {
+            poisson_ratio: 0.5,
+            ..Default::default()
+        };
+        assert!(
+            TibiofemoralContact::new(tri.clone(), tri.clone(), tri.clone(), params, 2.0).is_err()
+        );
+        let mut contact = TibiofemoralContact::new(
+            tri.clone(),
+            tri.clone(),
+            tri,
+            ContactParameters::default(),
+            2.0,
+        )
+        .unwrap();
+        let mut poses = BodyPoses::identity();
+        poses.tibia.translation.vector.x = f64::NAN;
+        assert!(
+            contact
+                .evaluate(&poses, &Point3::origin(), [DepthRate::Static; 2])
+                .is_err()
+        );
+    }
+}

@@ -1,0 +1,352 @@
+//! Proximity: how deep each vertex of a tibial cartilage plate is inside the femoral
+//! cartilage, by ray casts against a bounding-volume hierarchy of the femoral mesh.
+//!
+//! Convention (as in OpenSim-JAM): from a plate vertex p with outward normal n, a ray is cast
+//! along −n, into the plate. If the first femoral triangle it meets is hit from inside (the
+//! triangle's outward normal points along the ray), p is inside the femoral cartilage and its
+//! penetration is the distance to that hit; otherwise it is 0. This excludes by itself the
+//! vertices of the plate's lower, bone-side surface (their −n ray points away from the
+//! femoral cartilage's articular surface or meets it from outside) and vertices that are
+//! beyond the femoral cartilage shell.
+//!
+//! The hierarchy is parry3d's (single precision): vertices are stored relative to the centre
+//! of the mesh's bounds, so that the rounding stays near 10⁻⁵ mm, and every hit is measured
+//! again in double precision on the triangle parry found. A warm start remembers, per plate
+//! vertex, the triangle hit last time and tests it first; a vertex outside the femoral mesh's
+//! bounds costs one box test.
+
+use crate::mesh::TriMesh;
+use crate::{Error, Result};
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d::math::Vec3 as ParryVec3;
+use parry3d::query::{Ray, RayCast};
+
+/// No triangle remembered for a vertex.
+const NO_TRIANGLE: u32 = u32::MAX;
+
+/// Check a mesh's numbers and indices.
+pub(super) fn check_mesh(mesh: &TriMesh, what: &str) -> Result<()> {
+    if mesh.triangles.is_empty() {
+        crate::bail!("{what}: the mesh has no triangles");
+    }
+    if !mesh
+        .vertices
+        .iter()
+        .all(|p| p.coords.iter().all(|v| v.is_finite()))
+    {
+        crate::bail!("{what}: the mesh has a non-finite vertex");
+    }
+    let n = mesh.vertices.len();
+    if mesh.triangles.iter().flatten().any(|&v| v as usize >= n) {
+        crate::bail!("{what}: a triangle refers to a vertex that does not exist");
+    }
+    Ok(())
+}
+
+/// The femoral cartilage surface (in the femur's frame) that plate vertices are tested
+/// against.
+pub struct CartilageSurface {
+    mesh: TriMesh,
+    unit_normals: Vec<Vector3<f64>>,
+    bvh: parry3d::shape::TriMesh,
+    /// Subtracted from the vertices before they go to single precision.
+    centre: Vector3<f64>,
+    lo: Point3<f64>,
+    hi: Point3<f64>,
+}
+
+impl std::fmt::Debug for CartilageSurface {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CartilageSurface")
+            .field("vertices", &self.mesh.vertices.len())
+            .field("triangles", &self.mesh.triangles.len())
+            .field("bounds", &(self.lo, self.hi))
+            .finish()
+    }
+}
+
+fn to_parry(v: &Vector3<f64>) -> ParryVec3 {
+    ParryVec3::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+impl CartilageSurface {
+    /// Build the hierarchy of a closed, outward-oriented mesh given in its body's frame.
+    pub fn new(mesh: TriMesh) -> Result<Self> {
+        check_mesh(&mesh, "femoral cartilage")?;
+        let (lo, hi) = mesh.bounds().expect("checked: the mesh has vertices");
+        let centre = nalgebra::center(&lo, &hi).coords;
+        let vertices = mesh
+            .vertices
+            .iter()
+            .map(|p| to_parry(&(p.coords - centre)))
+            .collect();
+        let bvh = parry3d::shape::TriMesh::new(vertices, mesh.triangles.clone())
+            .map_err(|e| Error::invalid(format!("femoral cartilage: {e}")))?;
+        let unit_normals = (0..mesh.triangles.len())
+            .map(|t| {
+                mesh.triangle_normal_scaled(t)
+                    .try_normalize(0.0)
+                    .unwrap_or_else(Vector3::zeros)
+            })
+            .collect();
+        Ok(CartilageSurface {
+            mesh,
+            unit_normals,
+            bvh,
+            centre,
+            lo,
+            hi,
+        })
+    }
+
+    pub fn mesh(&self) -> &TriMesh {
+        &self.mesh
+    }
+
+    /// The parry3d mesh (vertices relative to [`CartilageSurface::bvh_origin`], single
+    /// precision), for benchmarks and diagnostics.
+    pub fn bvh(&self) -> &parry3d::shape::TriMesh {
+        &self.bvh
+    }
+
+    /// The point of the body frame that is the origin of [`CartilageSurface::bvh`].
+    pub fn bvh_origin(&self) -> Point3<f64> {
+        Point3::from(self.centre)
+    }
+
+    /// Whether `p` may be inside the mesh (inside its bounds, with a rounding margin).
+    fn may_contain(&self, p: &Point3<f64>) -> bool {
+        const MARGIN_MM: f64 = 1e-6;
+        (0..3).all(|k| p[k] >= self.lo[k] - MARGIN_MM && p[k] <= self.hi[k] + MARGIN_MM)
+    }
+
+    /// Distance from `p` along the unit vector `dir` to the surface when `p` is inside it
+    /// (see the module docs), at most `max_mm`; `None` when outside or farther. `hint` is the
+    /// triangle found last time for this point, tried first and then updated.
+    fn depth_inside(
+        &self,
+        p: &Point3<f64>,
+        dir: &Vector3<f64>,
+        max_mm: f64,
+        hint: &mut u32,
+    ) -> Option<f64> {
+        if !self.may_contain(p) {
+            *hint = NO_TRIANGLE;
+            return None;
+        }
+        if *hint != NO_TRIANGLE {
+            let t = *hint as usize;
+            if self.unit_normals[t].dot(dir) > 0.0
+                && let Some(s) = ray_triangle(p, dir, &self.mesh.corners(t))
+                && s <= max_mm
+            {
+                return Some(s);
+            }
+        }
+        let ray = Ray::new(to_parry(&(p.coords - self.centre)), to_parry(dir));
+        let hit = self
+            .bvh
+            .cast_local_ray_and_get_normal(&ray, max_mm as f32, false);
+        let Some(hit) = hit else {
+            *hint = NO_TRIANGLE;
+            return None;
+        };
+        let t = hit.subshape as usize;
+        if self.unit_normals[t].dot(dir) <= 0.0 {
+            *hint = NO_TRIANGLE;
+            return None;
+        }
+        *hint = hit.subshape;
+        // Measure again in double precision; a ray grazing an edge may miss the triangle
+        // there by rounding, and then parry's distance is kept.
+        let s =
+            ray_triangle(p, dir, &self.mesh.corners(t)).unwrap_or(f64::from(hit.time_of_impact));
+        Some(s.clamp(0.0, max_mm))
+    }
+}
+
+/// Two-sided ray–triangle intersection (Möller & Trumbore 1997): the distance along the unit
+/// vector `dir` from `origin`, if the ray meets the triangle at a distance ≥ 0.
+pub(super) fn ray_triangle(
+    origin: &Point3<f64>,
+    dir: &Vector3<f64>,
+    [a, b, c]: &[Point3<f64>; 3],
+) -> Option<f64> {
+    let e1 = b - a;
+    let e2 = c - a;
+    let pvec = dir.cross(&e2);
+    let det = e1.dot(&pvec);
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let tvec = origin - a;
+    let u = tvec.dot(&pvec) * inv;
+    if !(0.0..=1.0).contains(&u) {
+        return None;
+    }
+    let qvec = tvec.cross(&e1);
+    let v = dir.dot(&qvec) * inv;
+    if v < 0.0 || u + v > 1.0 {
+        return None;
+    }
+    let t = e2.dot(&qvec) * inv;
+    (t >= 0.0).then_some(t)
+}
+
+/// A tibial cartilage plate (in the tibia's frame): its vertices cast the rays.
+#[derive(Debug, Clone)]
+pub struct CartilagePlate {
+    mesh: TriMesh,
+    normals: Vec<Vector3<f64>>,
+    vertex_areas_mm2: Vec<f64>,
+    thickness_mm: f64,
+    hints: Vec<u32>,
+    previous_max_depth_mm: Option<f64>,
+}
+
+impl CartilagePlate {
+    /// A plate from its closed, outward-oriented mesh in the tibia's frame, and h, the
+    /// combined cartilage thickness used by the elastic-foundation law, mm.
+    pub fn new(mesh: TriMesh, thickness_mm: f64) -> Result<Self> {
+        check_mesh(&mesh, "tibial cartilage")?;
+        if !(thickness_mm.is_finite() && thickness_mm > 0.0) {
+            crate::bail!(
+                "tibial cartilage: thickness must be finite and > 0 mm, got {thickness_mm}"
+            );
+        }
+        let normals = mesh.vertex_normals();
+        let mut vertex_areas_mm2 = vec![0.0; mesh.vertices.len()];
+        for t in 0..mesh.triangles.len() {
+            let third = mesh.triangle_normal_scaled(t).norm() / 6.0;
+            for &v in &mesh.triangles[t] {
+                vertex_areas_mm2[v as usize] += third;
+            }
+        }
+        let hints = vec![NO_TRIANGLE; mesh.vertices.len()];
+        Ok(CartilagePlate {
+            mesh,
+            normals,
+            vertex_areas_mm2,
+            thickness_mm,
+            hints,
+            previous_max_depth_mm: None,
+        })
+    }
+
+    pub fn mesh(&self) -> &TriMesh {
+        &self.mesh
+    }
+
+    /// Unit outward vertex normals (area-weighted), tibia frame.
+    pub fn vertex_normals(&self) -> &[Vector3<f64>] {
+        &self.normals
+    }
+
+    /// The area each vertex stands for: a third of each triangle around it, mm².
+    pub fn vertex_areas_mm2(&self) -> &[f64] {
+        &self.vertex_areas_mm2
+    }
+
+    /// h of the elastic-foundation law, mm.
+    pub fn thickness_mm(&self) -> f64 {
+        self.thickness_mm
+    }
+
+    /// Maximum penetration at the previous evaluation, for [`super::DepthRate::FromPrevious`].
+    pub fn previous_max_depth_mm(&self) -> Option<f64> {
+        self.previous_max_depth_mm
+    }
+
+    pub(super) fn set_previous_max_depth_mm(&mut self, depth: f64) {
+        self.previous_max_depth_mm = Some(depth);
+    }
+
+    /// Forget the warm start and the previous depth (e.g. after a jump in pose).
+    pub fn reset(&mut self) {
+        self.hints.fill(NO_TRIANGLE);
+        self.previous_max_depth_mm = None;
+    }
+
+    /// Penetration of every vertex into `surface`, mm (0 where not inside), with
+    /// `tibia_in_femur` mapping the tibia's frame into the femur's.
+    pub(super) fn penetrations(
+        &mut self,
+        surface: &CartilageSurface,
+        tibia_in_femur: &Isometry3<f64>,
+        max_mm: f64,
+    ) -> Vec<f64> {
+        let mut depths = vec![0.0; self.mesh.vertices.len()];
+        for (i, depth) in depths.iter_mut().enumerate() {
+            let n = &self.normals[i];
+            if n.norm_squared() == 0.0 {
+                continue;
+            }
+            let p = tibia_in_femur * self.mesh.vertices[i];
+            let dir = -(tibia_in_femur.rotation * n);
+            if let Some(d) = surface.depth_inside(&p, &dir, max_mm, &mut self.hints[i]) {
+                *depth = d;
+            }
+        }
+        depths
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ray_triangle_hits_inside_and_misses_outside_from_both_sides() {
+        let tri = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+        ];
+        let down = -Vector3::z();
+        assert_eq!(
+            ray_triangle(&Point3::new(0.2, 0.2, 0.5), &down, &tri),
+            Some(0.5)
+        );
+        assert_eq!(
+            ray_triangle(&Point3::new(0.2, 0.2, -0.5), &-down, &tri),
+            Some(0.5)
+        );
+        assert_eq!(
+            ray_triangle(&Point3::new(0.2, 0.2, -0.5), &down, &tri),
+            None
+        );
+        assert_eq!(ray_triangle(&Point3::new(0.8, 0.8, 0.5), &down, &tri), None);
+        assert_eq!(
+            ray_triangle(&Point3::new(0.2, 0.2, 0.5), &Vector3::x(), &tri),
+            None
+        );
+    }
+
+    #[test]
+    fn bad_meshes_are_refused() {
+        assert!(CartilageSurface::new(TriMesh::default()).is_err());
+        let bad = TriMesh::new(vec![Point3::origin(); 3], vec![[0, 1, 3]]);
+        assert!(CartilageSurface::new(bad.clone()).is_err());
+        assert!(CartilagePlate::new(bad, 2.0).is_err());
+        let nan = TriMesh::new(
+            vec![
+                Point3::new(f64::NAN, 0.0, 0.0),
+                Point3::origin(),
+                Point3::origin(),
+            ],
+            vec![[0, 1, 2]],
+        );
+        assert!(CartilageSurface::new(nan).is_err());
+        let ok = TriMesh::new(
+            vec![
+                Point3::origin(),
+                Point3::new(1.0, 0.0, 0.0),
+                Point3::new(0.0, 1.0, 0.0),
+            ],
+            vec![[0, 1, 2]],
+        );
+        assert!(CartilagePlate::new(ok.clone(), 0.0).is_err());
+        assert!(CartilagePlate::new(ok, f64::NAN).is_err());
+    }
+}
