@@ -3,8 +3,11 @@
 //!
 //! **Proximity** ([`proximity`]): every plate vertex gets a penetration δ_i ≥ 0, the distance
 //! along its inward normal to the femoral surface when it is inside the femoral cartilage
-//! (ray casts against a BVH with a per-vertex warm start; chosen over a precomputed
-//! signed-distance grid by measurement, see `benches/contact.rs`).
+//! (ray casts against a BVH with a per-vertex warm start). Chosen over a precomputed
+//! signed-distance grid by measurement (`benches/contact.rs`): about 1 ms for both plates of
+//! 5 k vertices against 41 k femoral triangles, with no precomputation, against a grid's
+//! 0.3 ms look-ups after a 3.6 s, 35 MB build per femoral mesh that measures closest-point
+//! rather than along-normal depth.
 //!
 //! **Laws** (chosen by [`ContactLaw`] in `model.toml`):
 //!
