@@ -450,3 +450,58 @@ fn both_compartments_are_separate_patches() {
         contact.plate(Compartment::Medial).mesh().vertices.len()
     );
 }
+
+#[test]
+fn contact_is_built_from_a_model_directory() {
+    use kneesim::model::{KneeModel, ModelFile};
+    use kneesim::structures::Structure;
+    let entry = |s: &str| {
+        format!(
+            "[structures.{s}]\nmesh = \"meshes/{s}.stl\"\ntriangles = 1\nvertices = 3\narea_mm2 = 1.0\nvolume_mm3 = 0.0\n"
+        )
+    };
+    let names = [
+        "femur",
+        "tibia",
+        "femoral_cartilage",
+        "medial_tibial_cartilage",
+        "lateral_tibial_cartilage",
+    ];
+    let text = format!(
+        "schema_version = 1\nside = \"right\"\n[contact]\nlaw = \"elastic-foundation\"\n{}",
+        names.map(entry).concat()
+    );
+    let file = ModelFile::parse(&text).unwrap();
+    let mut meshes = std::collections::BTreeMap::new();
+    meshes.insert(
+        Structure::FemoralCartilage,
+        shapes::icosphere(Point3::new(0.0, 0.0, R - 0.5), R, 4),
+    );
+    meshes.insert(
+        Structure::MedialTibialCartilage,
+        shapes::plate(0.0, 0.0, 20.0, 2.0, 20),
+    );
+    let mut model = KneeModel { file, meshes };
+    let err = TibiofemoralContact::from_model(&model)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("lateral_tibial_cartilage"), "{err}");
+    model.meshes.insert(
+        Structure::LateralTibialCartilage,
+        shapes::plate(50.0, 0.0, 20.0, 2.0, 20),
+    );
+    let mut contact = TibiofemoralContact::from_model(&model).unwrap();
+    assert_eq!(contact.parameters().law, ContactLaw::ElasticFoundation);
+    let [m, l] = contact
+        .evaluate(
+            &BodyPoses::identity(),
+            &Point3::origin(),
+            [DepthRate::Static; 2],
+        )
+        .unwrap();
+    assert!(m.force_on_tibia_n.z < 0.0 && l.force_on_tibia_n == Vector3::zeros());
+    assert_eq!(
+        contact.plate(Compartment::Medial).thickness_mm(),
+        kneesim::mechanics::contact::DEFAULT_COMBINED_THICKNESS_MM
+    );
+}
