@@ -330,8 +330,8 @@ const DEFAULT_BUNDLES: [BundleDefaults; 15] = [
     bundle("lCAP", 2500.0, 0.064),
 ];
 
-/// The default parameter table of the 15 tensile elements (see [`DEFAULT_BUNDLES`] for the
-/// sources), in the paper's order.
+/// The default parameter table of the 15 tensile elements, in the paper's order (sources
+/// beside the table: Blankevoort & Huiskes 1991; Marra et al. 2015, as in AnyBody's knee).
 pub fn default_parameters() -> &'static [BundleDefaults] {
     &DEFAULT_BUNDLES
 }
