@@ -214,9 +214,13 @@ pub fn build_model(
     // Mesh every distinct label once (the two tibial plates may share one), in parallel.
     let mut jobs: Vec<(Structure, i32, LabelExtent)> = present.clone();
     jobs.dedup_by_key(|(_, label, _)| *label);
+    // Largest first, one job per task: the femur and the femoral cartilage take most of the
+    // time, and starting them together keeps both cores busy to the end.
+    jobs.sort_by_key(|(_, _, extent)| std::cmp::Reverse(extent.voxels));
     let total = jobs.len();
     let meshed: Vec<(Structure, i32, Vec<TriMesh>)> = jobs
         .par_iter()
+        .with_max_len(1)
         .map(|&(structure, label, extent)| {
             let params = MeshingParams::for_structure(structure);
             let raw = label_isosurface(volume, label, &extent, &params.iso);

@@ -21,42 +21,69 @@ pub struct LabelExtent {
     pub voxels: usize,
 }
 
-/// Bounding boxes and voxel counts of every non-zero label, in one pass over the volume.
+/// Bounding boxes and voxel counts of every non-zero label, in one pass over the volume
+/// (slabs of k in parallel, merged).
 pub fn label_extents(volume: &LabelVolume) -> BTreeMap<i32, LabelExtent> {
-    let [nx, ny, _] = volume.dims;
-    let mut extents: BTreeMap<i32, LabelExtent> = BTreeMap::new();
-    // The previous voxel's label is usually the same: cache its entry to skip the map lookup.
-    let mut last: Option<(i32, LabelExtent)> = None;
-    for (n, &label) in volume.labels.iter().enumerate() {
-        if label == 0 {
-            continue;
-        }
-        let ijk = [n % nx, (n / nx) % ny, n / (nx * ny)];
-        let entry = match &mut last {
-            Some((l, e)) if *l == label => e,
-            _ => {
-                if let Some((l, e)) = last.take() {
-                    extents.insert(l, e);
+    use rayon::prelude::*;
+    let [nx, ny, nz] = volume.dims;
+    let slab = nx * ny;
+    (0..nz)
+        .into_par_iter()
+        .fold(
+            BTreeMap::new,
+            |mut extents: BTreeMap<i32, LabelExtent>, k| {
+                let labels = &volume.labels[k * slab..(k + 1) * slab];
+                for j in 0..ny {
+                    let row = &labels[j * nx..(j + 1) * nx];
+                    let mut i = 0;
+                    while i < nx {
+                        let label = row[i];
+                        // Runs of one label along i are the common case: handle a run at once.
+                        let start = i;
+                        while i < nx && row[i] == label {
+                            i += 1;
+                        }
+                        if label == 0 {
+                            continue;
+                        }
+                        let (lo, hi) = ([start, j, k], [i - 1, j, k]);
+                        let e = extents.entry(label).or_insert(LabelExtent {
+                            min: lo,
+                            max: hi,
+                            voxels: 0,
+                        });
+                        merge_extent(
+                            e,
+                            &LabelExtent {
+                                min: lo,
+                                max: hi,
+                                voxels: i - start,
+                            },
+                        );
+                    }
                 }
-                let e = extents.remove(&label).unwrap_or(LabelExtent {
-                    min: ijk,
-                    max: ijk,
-                    voxels: 0,
-                });
-                last = Some((label, e));
-                &mut last.as_mut().expect("just set").1
+                extents
+            },
+        )
+        .reduce(BTreeMap::new, |mut a, b| {
+            for (label, e) in b {
+                match a.get_mut(&label) {
+                    Some(x) => merge_extent(x, &e),
+                    None => {
+                        a.insert(label, e);
+                    }
+                }
             }
-        };
-        for (a, &v) in ijk.iter().enumerate() {
-            entry.min[a] = entry.min[a].min(v);
-            entry.max[a] = entry.max[a].max(v);
-        }
-        entry.voxels += 1;
+            a
+        })
+}
+
+fn merge_extent(into: &mut LabelExtent, other: &LabelExtent) {
+    for a in 0..3 {
+        into.min[a] = into.min[a].min(other.min[a]);
+        into.max[a] = into.max[a].max(other.max[a]);
     }
-    if let Some((l, e)) = last {
-        extents.insert(l, e);
-    }
-    extents
+    into.voxels += other.voxels;
 }
 
 /// A scalar field sampled on a grid whose point `g` sits at voxel coordinate
