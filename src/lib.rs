@@ -15,6 +15,7 @@ pub mod import;
 pub mod mechanics;
 pub mod mesh;
 pub mod model;
+pub mod output;
 pub mod structures;
 
 pub use error::{Error, Result};

@@ -4,8 +4,8 @@
 
 use kneesim::mesh::TriMesh;
 use kneesim::mesh::io::{
-    self, MeshFormat, parse_obj, parse_ply, parse_stl, read_mesh, write_mesh, write_obj,
-    write_ply_ascii, write_ply_binary, write_stl_ascii, write_stl_binary,
+    MeshFormat, parse_obj, parse_ply, parse_stl, read_mesh, write_mesh, write_obj, write_ply_ascii,
+    write_ply_binary, write_stl_ascii, write_stl_binary,
 };
 use kneesim::mesh::topology::{TopologyReport, check};
 use nalgebra::{Point3, Vector3};
@@ -255,7 +255,7 @@ fn failed_writes_leave_nothing_behind() {
 fn atomic_write_helper_is_reusable() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("notes.txt");
-    io::write_atomically(&path, |w| writeln!(w, "hello")).unwrap();
+    kneesim::output::write_atomically(&path, |w| writeln!(w, "hello")).unwrap();
     assert_eq!(std::fs::read_to_string(&path).unwrap(), "hello\n");
 }
 

@@ -10,8 +10,7 @@ use flate2::Compression;
 use flate2::read::MultiGzDecoder;
 use flate2::write::GzEncoder;
 use nalgebra::{Matrix3, Vector3};
-use std::io::{self, BufWriter, Read, Write};
-use std::path::Path;
+use std::io::{self, Read, Write};
 
 /// Most voxels a reader accepts: 2^31 (a 1290³ grid). Far above any knee MRI (the embedded
 /// one has 23.6 M), and it bounds what a hostile header can make us allocate.
@@ -242,43 +241,6 @@ pub fn write_gzipped(
     Ok(())
 }
 
-/// Write a file atomically: `write` fills a temporary file in the same directory, which is
-/// then renamed over `path`. On any error the temporary file is removed and `path` is left
-/// as it was, so no half-written file remains. Errors name `path`.
-pub fn write_atomically(
-    path: &Path,
-    write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
-) -> Result<()> {
-    let dir = match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    };
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".kneesim-").suffix(".part");
-    // tempfile creates owner-only files (0600); the renamed result should get the mode
-    // `File::create` would give it, so ask for 0666 and let the umask narrow it.
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        builder.permissions(std::fs::Permissions::from_mode(0o666));
-    }
-    let mut temp = builder.tempfile_in(dir).map_err(|e| {
-        Error::file(
-            path,
-            format!("cannot create a temporary file beside it: {e}"),
-        )
-    })?;
-    {
-        let mut out = BufWriter::new(temp.as_file_mut());
-        write(&mut out)
-            .and_then(|()| out.flush())
-            .map_err(|e| Error::io(path, e))?;
-    }
-    temp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
-    temp.persist(path).map_err(|e| Error::io(path, e.error))?;
-    Ok(())
-}
-
 /// Test support shared by the readers' unit tests: encode values as a given sample type.
 #[cfg(test)]
 pub(crate) fn encode_samples(values: &[f64], ty: SampleType, order: ByteOrder) -> Vec<u8> {
@@ -405,34 +367,5 @@ mod tests {
             "{err}"
         );
         assert!(is_gzip(&gz) && !is_gzip(&data));
-    }
-
-    #[test]
-    fn atomic_write_leaves_nothing_behind_on_error() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("out.bin");
-        std::fs::write(&path, b"old").unwrap();
-        let result = write_atomically(&path, |w| {
-            w.write_all(b"partial")?;
-            Err(io::Error::other("disk on fire"))
-        });
-        let err = result.unwrap_err();
-        assert!(err.to_string().contains("disk on fire"), "{err}");
-        assert_eq!(std::fs::read(&path).unwrap(), b"old");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
-        write_atomically(&path, |w| w.write_all(b"new")).unwrap();
-        assert_eq!(std::fs::read(&path).unwrap(), b"new");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
-    }
-
-    #[test]
-    fn atomic_write_gives_the_mode_file_create_would() {
-        let dir = tempfile::tempdir().unwrap();
-        let reference = dir.path().join("reference");
-        std::fs::File::create(&reference).unwrap();
-        let path = dir.path().join("written");
-        write_atomically(&path, |w| w.write_all(b"x")).unwrap();
-        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions();
-        assert_eq!(mode(&path), mode(&reference));
     }
 }

@@ -112,7 +112,7 @@ pub fn write_nifti(volume: &LabelVolume, path: &Path) -> Result<()> {
     let gzip = path
         .file_name()
         .is_some_and(|name| name.to_string_lossy().to_ascii_lowercase().ends_with(".gz"));
-    decode::write_atomically(path, |out| {
+    crate::output::write_atomically(path, |out| {
         let body = |w: &mut dyn Write| {
             w.write_all(&header)?;
             decode::write_i32_le(w, &volume.labels)

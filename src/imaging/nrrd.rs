@@ -66,7 +66,7 @@ pub fn read_nrrd(path: &Path) -> Result<LabelVolume> {
 pub fn write_nrrd(volume: &LabelVolume, path: &Path) -> Result<()> {
     decode::check_volume(volume).map_err(|e| e.in_file(path))?;
     let header = header_text(volume);
-    decode::write_atomically(path, |out| {
+    crate::output::write_atomically(path, |out| {
         out.write_all(header.as_bytes())?;
         decode::write_gzipped(out, |gz| decode::write_i32_le(gz, &volume.labels))
     })

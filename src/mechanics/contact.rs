@@ -211,22 +211,6 @@ pub fn foundation_modulus_mpa(params: &ContactParameters) -> f64 {
     e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu))
 }
 
-fn check_parameters(params: &ContactParameters) -> Result<()> {
-    let c = params;
-    let all = [
-        c.stiffness_n_per_mm_p,
-        c.exponent,
-        c.damping_n_s_per_mm,
-        c.full_damping_depth_mm,
-        c.youngs_modulus_mpa,
-        c.poisson_ratio,
-    ];
-    if !all.iter().all(|v| v.is_finite() && *v >= 0.0) || c.poisson_ratio >= 0.5 {
-        crate::bail!("contact parameters must be finite and ≥ 0, with poisson_ratio < 0.5");
-    }
-    Ok(())
-}
-
 fn isometry_is_finite(m: &Isometry3<f64>) -> bool {
     m.translation
         .vector
@@ -246,7 +230,7 @@ pub fn evaluate_patch(
     rate: DepthRate,
     moment_about: &Point3<f64>,
 ) -> Result<PatchContact> {
-    check_parameters(params)?;
+    params.validate()?;
     if !isometry_is_finite(&poses.femur)
         || !isometry_is_finite(&poses.tibia)
         || !moment_about.coords.iter().all(|v| v.is_finite())
@@ -357,7 +341,7 @@ impl TibiofemoralContact {
         params: ContactParameters,
         thickness_mm: f64,
     ) -> Result<Self> {
-        check_parameters(&params)?;
+        params.validate()?;
         Ok(TibiofemoralContact {
             surface: CartilageSurface::new(femoral)?,
             plates: [

@@ -48,7 +48,7 @@ pub fn read_mesh(path: &Path) -> Result<TriMesh> {
 /// binary little-endian with double coordinates).
 pub fn write_mesh(mesh: &TriMesh, path: &Path) -> Result<()> {
     let format = MeshFormat::from_path(path)?;
-    write_atomically(path, |out| match format {
+    crate::output::write_atomically(path, |out| match format {
         MeshFormat::Stl => write_stl_binary(mesh, out),
         MeshFormat::Obj => write_obj(mesh, out),
         MeshFormat::Ply => write_ply_binary(mesh, out),
@@ -62,38 +62,6 @@ pub fn parse_mesh(bytes: &[u8], format: MeshFormat) -> Result<TriMesh> {
         MeshFormat::Obj => parse_obj(bytes),
         MeshFormat::Ply => parse_ply(bytes),
     }
-}
-
-/// Write a file atomically: `write` fills a buffered temporary file in the same directory,
-/// which is then flushed, synced and renamed over `path`. On any error the temporary file is
-/// removed and `path` is left as it was. Errors name `path`.
-pub fn write_atomically(
-    path: &Path,
-    write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
-) -> Result<()> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::file(path, "not a file path"))?;
-    let dir = match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    };
-    let mut builder = tempfile::Builder::new();
-    let prefix = format!(".{}.", name.to_string_lossy());
-    builder.prefix(&prefix).suffix(".tmp");
-    // Same mode as `File::create` (before the umask); tempfile's default would be 0600.
-    #[cfg(unix)]
-    builder
-        .permissions(<std::fs::Permissions as std::os::unix::fs::PermissionsExt>::from_mode(0o666));
-    let mut tmp = builder.tempfile_in(dir).map_err(|e| Error::io(path, e))?;
-    let mut out = io::BufWriter::new(tmp.as_file_mut());
-    write(&mut out)
-        .and_then(|()| out.flush())
-        .map_err(|e| Error::io(path, e))?;
-    drop(out);
-    tmp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
-    tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
-    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1062,17 +1030,7 @@ fn write_ply_header(mesh: &TriMesh, format: &str, out: &mut impl Write) -> io::R
 mod tests {
     use super::*;
 
-    fn tetrahedron() -> TriMesh {
-        TriMesh::new(
-            vec![
-                Point3::new(0.0, 0.0, 0.0),
-                Point3::new(1.0, 0.0, 0.0),
-                Point3::new(0.0, 1.0, 0.0),
-                Point3::new(0.0, 0.0, 1.0),
-            ],
-            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-        )
-    }
+    use crate::mesh::test_tetrahedron as tetrahedron;
 
     /// The triangles as corner positions: STL welding numbers vertices by first use.
     fn corners(mesh: &TriMesh) -> Vec<[Point3<f64>; 3]> {
@@ -1457,23 +1415,5 @@ mod tests {
         assert_eq!(corners(&stl), corners(&mesh));
         let stl = parse_stl(&bytes(|b| write_stl_binary(&mesh, b))).unwrap();
         assert_eq!(corners(&stl), corners(&mesh));
-    }
-
-    #[test]
-    fn atomic_write_leaves_nothing_on_error() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("out.obj");
-        std::fs::write(&path, "old").unwrap();
-        let e = write_atomically(&path, |w| {
-            w.write_all(b"partial")?;
-            Err(io::Error::other("disk on fire"))
-        })
-        .unwrap_err();
-        assert_eq!(e.to_string(), format!("{}: disk on fire", path.display()));
-        assert_eq!(std::fs::read_to_string(&path).unwrap(), "old");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
-        write_atomically(&path, |w| w.write_all(b"new")).unwrap();
-        assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 }

@@ -140,3 +140,17 @@ impl TriMesh {
         }
     }
 }
+
+/// The corner tetrahedron (0,0,0), e_x, e_y, e_z, outward: volume 1/6, for unit tests.
+#[cfg(test)]
+pub(crate) fn test_tetrahedron() -> TriMesh {
+    TriMesh::new(
+        vec![
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+            Point3::new(0.0, 0.0, 1.0),
+        ],
+        vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+    )
+}

@@ -247,18 +247,7 @@ mod tests {
     use super::*;
     use nalgebra::Point3;
 
-    /// The corner tetrahedron (0,0,0), e_x, e_y, e_z, outward: volume 1/6.
-    fn tetrahedron() -> TriMesh {
-        TriMesh::new(
-            vec![
-                Point3::new(0.0, 0.0, 0.0),
-                Point3::new(1.0, 0.0, 0.0),
-                Point3::new(0.0, 1.0, 0.0),
-                Point3::new(0.0, 0.0, 1.0),
-            ],
-            vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-        )
-    }
+    use crate::mesh::test_tetrahedron as tetrahedron;
 
     /// Append `b` to `a` as a separate set of vertices, shifted by `offset`.
     fn join(a: &TriMesh, b: &TriMesh, offset: [f64; 3]) -> TriMesh {

@@ -2,11 +2,12 @@
 //! reads. Every field is documented in `docs/model-format.md`; keep the two in step.
 
 use crate::mesh::{TriMesh, io as mesh_io};
+use crate::output::write_directory_atomically;
 use crate::structures::Structure;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Version of the `model.toml` schema this build writes and reads.
 pub const SCHEMA_VERSION: u32 = 1;
@@ -173,6 +174,25 @@ pub struct ContactParameters {
     pub poisson_ratio: f64,
 }
 
+impl ContactParameters {
+    /// Every parameter finite and ≥ 0, and ν < 0.5 (at 0.5 the elastic-foundation modulus
+    /// E(1 − ν)/((1 + ν)(1 − 2ν)) is infinite).
+    pub fn validate(&self) -> Result<()> {
+        let all = [
+            self.stiffness_n_per_mm_p,
+            self.exponent,
+            self.damping_n_s_per_mm,
+            self.full_damping_depth_mm,
+            self.youngs_modulus_mpa,
+            self.poisson_ratio,
+        ];
+        if !all.iter().all(|v| v.is_finite() && *v >= 0.0) || self.poisson_ratio >= 0.5 {
+            crate::bail!("contact parameters must be finite and ≥ 0, with poisson_ratio < 0.5");
+        }
+        Ok(())
+    }
+}
+
 impl Default for ContactParameters {
     fn default() -> Self {
         ContactParameters {
@@ -287,18 +307,9 @@ impl ModelFile {
                 crate::bail!("landmark '{name}' has a non-finite coordinate");
             }
         }
-        let c = &self.contact;
-        let contact = [
-            c.stiffness_n_per_mm_p,
-            c.exponent,
-            c.damping_n_s_per_mm,
-            c.full_damping_depth_mm,
-            c.youngs_modulus_mpa,
-            c.poisson_ratio,
-        ];
-        if !contact.iter().all(|v| v.is_finite() && *v >= 0.0) || c.poisson_ratio >= 0.5 {
-            crate::bail!("[contact]: parameters must be finite and ≥ 0, with poisson_ratio < 0.5");
-        }
+        self.contact
+            .validate()
+            .map_err(|e| Error::invalid(format!("[contact]: {e}")))?;
         Ok(())
     }
 }
@@ -365,64 +376,6 @@ impl KneeModel {
         })
     }
 }
-
-/// Build a directory's contents in a temporary sibling directory and move it into place only
-/// when `fill` succeeds, so a failure leaves nothing half-written. An existing `dir` is
-/// replaced if it is empty or holds a `model.toml` (an earlier kneesim output); any other
-/// existing directory is refused rather than deleted.
-pub fn write_directory_atomically(
-    dir: &Path,
-    fill: impl FnOnce(&Path) -> Result<()>,
-) -> Result<()> {
-    let parent = match dir.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    if dir.exists() {
-        if !dir.is_dir() {
-            return Err(Error::file(dir, "exists and is not a directory"));
-        }
-        let empty = std::fs::read_dir(dir)
-            .map_err(|e| Error::io(dir, e))?
-            .next()
-            .is_none();
-        if !empty && !dir.join(MODEL_FILE).exists() && !dir.join(OUTPUT_MARKER).exists() {
-            return Err(Error::file(
-                dir,
-                "exists and is not a kneesim output directory; refusing to replace it",
-            ));
-        }
-    }
-    std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = tempfile::Builder::new()
-        .prefix(&format!(".{name}.tmp-"))
-        .tempdir_in(&parent)
-        .map_err(|e| Error::io(&parent, e))?;
-    fill(tmp.path())?;
-    let tmp_path = tmp.keep();
-    if dir.exists() {
-        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-        std::fs::rename(dir, &old).map_err(|e| Error::io(dir, e))?;
-        if let Err(e) = std::fs::rename(&tmp_path, dir) {
-            let _ = std::fs::rename(&old, dir);
-            let _ = std::fs::remove_dir_all(&tmp_path);
-            return Err(Error::io(dir, e));
-        }
-        let _ = std::fs::remove_dir_all(&old);
-    } else if let Err(e) = std::fs::rename(&tmp_path, dir) {
-        let _ = std::fs::remove_dir_all(&tmp_path);
-        return Err(Error::io(dir, e));
-    }
-    Ok(())
-}
-
-/// A file kneesim writes into every output directory that is not a model directory, so
-/// that re-running a command may replace it.
-pub const OUTPUT_MARKER: &str = ".kneesim-output";
 
 #[cfg(test)]
 mod tests {
