@@ -423,6 +423,7 @@ fn finish_model(
         source: Some(source),
         structures,
         landmarks: BTreeMap::new(),
+        frames: BTreeMap::new(),
         ligaments: Vec::new(),
         contact: Default::default(),
     };

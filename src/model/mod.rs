@@ -72,6 +72,17 @@ pub struct StructureEntry {
     pub voxel_volume_mm3: Option<f64>,
 }
 
+/// A bone's anatomical frame in world mm: origin and unit axes (X to the subject's right,
+/// Y anterior, Z proximal; paper §2.1.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameEntry {
+    pub origin_mm: [f64; 3],
+    pub x_axis: [f64; 3],
+    pub y_axis: [f64; 3],
+    pub z_axis: [f64; 3],
+}
+
 /// Who set a landmark or an attachment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -105,6 +116,10 @@ pub struct Attachment {
     pub body: Body,
     /// World mm in the model's (MRI) pose.
     pub position_mm: [f64; 3],
+    /// The same point in its bone's anatomical frame, mm (written by the import; informative:
+    /// `position_mm` is what is read).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_bone_mm: Option<[f64; 3]>,
     #[serde(default = "automatic")]
     pub source: PointSource,
 }
@@ -220,6 +235,9 @@ pub struct ModelFile {
     pub structures: BTreeMap<Structure, StructureEntry>,
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub landmarks: BTreeMap<String, Landmark>,
+    /// Anatomical frames of the bones in the MRI pose (`femur`, `tibia`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub frames: BTreeMap<String, FrameEntry>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub ligaments: Vec<Ligament>,
     #[serde(default)]
@@ -413,17 +431,29 @@ mod tests {
                 },
             )]
             .into(),
+            frames: [(
+                "femur".to_string(),
+                FrameEntry {
+                    origin_mm: [1.0, 2.0, 3.0],
+                    x_axis: [-1.0, 0.0, 0.0],
+                    y_axis: [0.0, -1.0, 0.0],
+                    z_axis: [0.0, 0.0, 1.0],
+                },
+            )]
+            .into(),
             ligaments: vec![Ligament {
                 name: "my graft".into(),
                 path: vec![
                     Attachment {
                         body: Body::Femur,
                         position_mm: [1.0, 2.0, 3.0],
+                        position_bone_mm: Some([0.5, -1.25, 2.0]),
                         source: PointSource::User,
                     },
                     Attachment {
                         body: Body::Fibula,
                         position_mm: [-1.0, 0.5, -30.25],
+                        position_bone_mm: None,
                         source: PointSource::Automatic,
                     },
                 ],
