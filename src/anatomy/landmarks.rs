@@ -1,0 +1,790 @@
+//! Automatic anatomical landmarks of the femur and the tibia (paper §2.1.1) and the bone
+//! frames built from them.
+//!
+//! The paper's ten landmarks are Lepi, Mepi, Mppc, Lppc, Chip, Ofem (femur) and Mctc, Lctc,
+//! Cank, Otib (tibia). A knee MRI shows neither the hip nor the ankle, so Chip and Cank are
+//! only ever given by the user; without them the long axes are the shaft axes of the imaged
+//! bones (the *anatomical* axes, which on a femur lean about 5–7° from the mechanical
+//! Ofem → Chip axis in the frontal plane; give Chip to get the paper's axis).
+//!
+//! Nothing here uses the scan's axes: every direction comes from the structures themselves,
+//! so a rigidly moved knee gives rigidly moved landmarks and a mirrored knee (with the other
+//! [`Side`]) gives mirrored ones. The method:
+//!
+//! 1. **First directions.** Superior: tibia centroid → femur centroid. Lateral: medial →
+//!    lateral tibial cartilage centroid (the labels say which plate is which), made
+//!    perpendicular to superior. The joint centre J is the midpoint of the two plates.
+//! 2. **Shaft axes.** The bone surface is sampled at its triangle centroids, weighted by
+//!    triangle area. Slices 2 mm thick perpendicular to the current axis estimate are taken
+//!    through the diaphysis/metaphysis: femur from 35 mm above J to 5 mm below the cut end
+//!    of the imaged bone, tibia from 5 mm above its cut end to 35 mm below J. Triangles whose
+//!    normal is within ~53° of the axis (the flat cap where the field of view cuts the bone)
+//!    are left out, so each slice is a ring of the cortex; its area-weighted centroid is a
+//!    point of the axis. A least-squares line (principal direction) through the slice
+//!    centroids is the new estimate; this is repeated three times.
+//! 3. **Femur**, in the condylar region (up to 40 mm above the most distal femur point, along
+//!    the shaft axis Z): Lepi and Mepi are the extreme vertices along the lateral direction
+//!    (⟂ Z); Mppc and Lppc the most posterior vertices of the medial and lateral condyles
+//!    (vertices more than 15 % of the epicondylar width to either side of the epicondyles'
+//!    midpoint). Posterior is −Y with X towards the subject's right (lateral on a right
+//!    knee) and Y = Z × X, as in [`BoneFrame`]. Ofem: among the vertices within 3 mm of the
+//!    mid-plane between the epicondyles and in the posterior half of the condylar region,
+//!    the most distal one (the roof of the intercondylar notch).
+//! 4. **Tibia**, with Z the tibial shaft axis: Mctc and Lctc are the area-weighted centroids
+//!    of the upper (articular) surfaces of the medial and lateral cartilage plates
+//!    (triangles whose normal is within 60° of Z). Otib is the midpoint of the tibial
+//!    eminences: the highest tibia vertices in the strip between the plates (the middle half
+//!    of the Mctc–Lctc span, within 40 % of that span of the plates in the anterior–
+//!    posterior direction), one medial and one lateral of the strip's middle.
+//! 5. **Frames** by [`BoneFrame::femur`] and [`BoneFrame::tibia`], with Chip and Cank when
+//!    the user gives them and otherwise points [`SHAFT_REFERENCE_MM`] up the femoral shaft
+//!    axis from Ofem and down the tibial shaft axis from Otib.
+//!
+//! Any landmark, and any ligament attachment, can be set by the user in a landmarks file
+//! ([`read_landmarks_file`]); user values win over automatic ones.
+
+use super::frames::{BoneFrame, lateral_sign};
+use crate::mesh::TriMesh;
+use crate::model::{Body, Landmark, PointSource, Side};
+use crate::structures::Structure;
+use crate::{Error, Result};
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The landmark names of paper §2.1.1, in its order.
+pub const LANDMARK_NAMES: [&str; 10] = [
+    "Lepi", "Mepi", "Mppc", "Lppc", "Chip", "Ofem", "Mctc", "Lctc", "Cank", "Otib",
+];
+
+/// How far along the shaft axis the stand-ins for Chip and Cank are put, mm (a typical
+/// femoral length; any distance gives the same axis).
+pub const SHAFT_REFERENCE_MM: f64 = 400.0;
+
+/// Thickness of one cross-section slice along the shaft, mm.
+const SLICE_MM: f64 = 2.0;
+/// Shaft slices start this far from the joint centre, mm (above the condyles / plateau).
+const SHAFT_START_MM: f64 = 35.0;
+/// ... and stop this far before the cut end of the imaged bone, mm.
+const CUT_MARGIN_MM: f64 = 5.0;
+/// Triangles with |n · axis| above this belong to the cut cap, not the cortex ring.
+const CAP_COSINE: f64 = 0.6;
+/// Height of the condylar region above the most distal femur point, mm.
+const CONDYLAR_REGION_MM: f64 = 40.0;
+/// Half-width of the mid-plane strip searched for Ofem, mm.
+const MIDPLANE_HALF_MM: f64 = 3.0;
+
+/// The ten landmarks of paper §2.1.1 in world mm. Chip and Cank are outside a knee MRI and
+/// are only set when the user gives them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Landmarks {
+    /// Lateral epicondyle.
+    pub lepi: Point3<f64>,
+    /// Medial epicondyle.
+    pub mepi: Point3<f64>,
+    /// Most posterior point of the medial condyle.
+    pub mppc: Point3<f64>,
+    /// Most posterior point of the lateral condyle.
+    pub lppc: Point3<f64>,
+    /// Femoral origin: the most distal point on the posterior femur midway between the
+    /// epicondyles.
+    pub ofem: Point3<f64>,
+    /// Hip centre (user only).
+    pub chip: Option<Point3<f64>>,
+    /// Centre of the medial tibial condyle.
+    pub mctc: Point3<f64>,
+    /// Centre of the lateral tibial condyle.
+    pub lctc: Point3<f64>,
+    /// Tibial origin: midpoint between the tibial eminences.
+    pub otib: Point3<f64>,
+    /// Ankle centre (user only).
+    pub cank: Option<Point3<f64>>,
+}
+
+impl Landmarks {
+    /// A landmark by its paper name (`None` for an unknown name or an unset Chip/Cank).
+    pub fn get(&self, name: &str) -> Option<Point3<f64>> {
+        Some(match name {
+            "Lepi" => self.lepi,
+            "Mepi" => self.mepi,
+            "Mppc" => self.mppc,
+            "Lppc" => self.lppc,
+            "Chip" => return self.chip,
+            "Ofem" => self.ofem,
+            "Mctc" => self.mctc,
+            "Lctc" => self.lctc,
+            "Otib" => self.otib,
+            "Cank" => return self.cank,
+            _ => return None,
+        })
+    }
+
+    /// Set a landmark by its paper name; an unknown name is an error.
+    pub fn set(&mut self, name: &str, p: Point3<f64>) -> Result<()> {
+        match name {
+            "Lepi" => self.lepi = p,
+            "Mepi" => self.mepi = p,
+            "Mppc" => self.mppc = p,
+            "Lppc" => self.lppc = p,
+            "Chip" => self.chip = Some(p),
+            "Ofem" => self.ofem = p,
+            "Mctc" => self.mctc = p,
+            "Lctc" => self.lctc = p,
+            "Otib" => self.otib = p,
+            "Cank" => self.cank = Some(p),
+            _ => crate::bail!("unknown landmark '{name}'"),
+        }
+        Ok(())
+    }
+
+    /// The landmarks that are set, by name, in the paper's order.
+    pub fn iter(&self) -> impl Iterator<Item = (&'static str, Point3<f64>)> + '_ {
+        LANDMARK_NAMES
+            .into_iter()
+            .filter_map(|n| self.get(n).map(|p| (n, p)))
+    }
+
+    /// Every landmark carried by a map `f` (a rigid motion, a mirror).
+    pub fn map(&self, f: impl Fn(&Point3<f64>) -> Point3<f64>) -> Landmarks {
+        Landmarks {
+            lepi: f(&self.lepi),
+            mepi: f(&self.mepi),
+            mppc: f(&self.mppc),
+            lppc: f(&self.lppc),
+            ofem: f(&self.ofem),
+            chip: self.chip.as_ref().map(&f),
+            mctc: f(&self.mctc),
+            lctc: f(&self.lctc),
+            otib: f(&self.otib),
+            cank: self.cank.as_ref().map(&f),
+        }
+    }
+}
+
+/// A bone's shaft axis as fitted through its cross-section centroids.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShaftAxis {
+    /// A point on the axis (the mean of the slice centroids), world mm.
+    pub point: Point3<f64>,
+    /// Unit direction, pointing proximally.
+    pub direction: Vector3<f64>,
+    /// Number of slices the line was fitted through.
+    pub slices: usize,
+    /// RMS distance of the slice centroids from the line, mm.
+    pub rms_mm: f64,
+}
+
+/// Everything the landmark detection found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectedAnatomy {
+    pub side: Side,
+    pub landmarks: Landmarks,
+    /// Who set each landmark (only the set ones appear).
+    pub sources: BTreeMap<String, PointSource>,
+    pub femur_frame: BoneFrame,
+    pub tibia_frame: BoneFrame,
+    pub femur_shaft: ShaftAxis,
+    pub tibia_shaft: ShaftAxis,
+}
+
+impl DetectedAnatomy {
+    /// The frame a body's points are described in (the fibula moves with the tibia).
+    pub fn frame(&self, body: Body) -> &BoneFrame {
+        match body {
+            Body::Femur => &self.femur_frame,
+            Body::Tibia | Body::Fibula => &self.tibia_frame,
+        }
+    }
+
+    /// A world point in the bone frame of `body`, mm.
+    pub fn to_bone_mm(&self, body: Body, world: &Point3<f64>) -> Point3<f64> {
+        self.frame(body).to_local(world)
+    }
+
+    /// A point given in the bone frame of `body` (mm), in world mm.
+    pub fn to_world_mm(&self, body: Body, local: &Point3<f64>) -> Point3<f64> {
+        self.frame(body).to_world(local)
+    }
+
+    /// The point the femoral Z axis aims at: Chip, or the shaft-axis stand-in.
+    pub fn femur_proximal(&self) -> Point3<f64> {
+        self.landmarks
+            .chip
+            .unwrap_or(self.landmarks.ofem + self.femur_shaft.direction * SHAFT_REFERENCE_MM)
+    }
+
+    /// The point the tibial Z axis starts from: Cank, or the shaft-axis stand-in.
+    pub fn tibia_distal(&self) -> Point3<f64> {
+        self.landmarks
+            .cank
+            .unwrap_or(self.landmarks.otib - self.tibia_shaft.direction * SHAFT_REFERENCE_MM)
+    }
+
+    /// The landmarks as `model.toml` stores them.
+    pub fn model_landmarks(&self) -> BTreeMap<String, Landmark> {
+        self.landmarks
+            .iter()
+            .map(|(name, p)| {
+                let source = self
+                    .sources
+                    .get(name)
+                    .copied()
+                    .unwrap_or(PointSource::Automatic);
+                (
+                    name.to_string(),
+                    Landmark {
+                        position_mm: p.coords.into(),
+                        source,
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// The anatomy with the landmarks of `overrides` (names of [`LANDMARK_NAMES`]; other
+    /// names, such as attachments, are ignored here) set by the user, and the frames rebuilt.
+    pub fn with_overrides(&self, overrides: &BTreeMap<String, [f64; 3]>) -> Result<Self> {
+        let mut out = self.clone();
+        for (name, p) in overrides {
+            if LANDMARK_NAMES.contains(&name.as_str()) {
+                out.landmarks.set(name, Point3::from(*p))?;
+                out.sources.insert(name.clone(), PointSource::User);
+            }
+        }
+        out.rebuild_frames()?;
+        Ok(out)
+    }
+
+    fn rebuild_frames(&mut self) -> Result<()> {
+        let l = &self.landmarks;
+        self.femur_frame =
+            BoneFrame::femur(l.ofem, self.femur_proximal(), l.mppc, l.lppc, self.side)?;
+        let l = &self.landmarks;
+        self.tibia_frame =
+            BoneFrame::tibia(l.otib, self.tibia_distal(), l.mctc, l.lctc, self.side)?;
+        Ok(())
+    }
+}
+
+/// A surface sample: a triangle's centroid, area and unit normal.
+struct Sample {
+    p: Point3<f64>,
+    area: f64,
+    n: Vector3<f64>,
+}
+
+fn samples(mesh: &TriMesh) -> Vec<Sample> {
+    (0..mesh.triangles.len())
+        .filter_map(|t| {
+            let [a, b, c] = mesh.corners(t);
+            let scaled = (b - a).cross(&(c - a));
+            let len = scaled.norm();
+            (len > 0.0).then(|| Sample {
+                p: Point3::from((a.coords + b.coords + c.coords) / 3.0),
+                area: 0.5 * len,
+                n: scaled / len,
+            })
+        })
+        .collect()
+}
+
+/// Area-weighted centroid of the samples, with the area they cover.
+fn weighted_centroid<'a>(samples: impl Iterator<Item = &'a Sample>) -> Option<(Point3<f64>, f64)> {
+    let (sum, area) = samples.fold((Vector3::zeros(), 0.0), |(s, a), x| {
+        (s + x.p.coords * x.area, a + x.area)
+    });
+    (area > 0.0).then(|| (Point3::from(sum / area), area))
+}
+
+/// The unit part of `v` perpendicular to the unit vector `axis`.
+fn reject(v: Vector3<f64>, axis: &Vector3<f64>) -> Option<Vector3<f64>> {
+    (v - axis * v.dot(axis)).try_normalize(1e-9)
+}
+
+fn required<'a>(meshes: &'a BTreeMap<Structure, TriMesh>, s: Structure) -> Result<&'a TriMesh> {
+    meshes
+        .get(&s)
+        .filter(|m| !m.triangles.is_empty())
+        .ok_or_else(|| Error::invalid(format!("landmarks: no {s} mesh")))
+}
+
+/// Which end of the bone the shaft is at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ShaftEnd {
+    /// The femur: the shaft runs proximally from the joint.
+    Proximal,
+    /// The tibia: the shaft runs distally from the joint.
+    Distal,
+}
+
+/// The shaft axis of the imaged part of a bone: a line through the centroids of 2 mm
+/// cross-sections from [`SHAFT_START_MM`] beyond `joint` to [`CUT_MARGIN_MM`] before the cut
+/// end, refined three times from `initial` (which points proximally). See the module doc.
+pub fn shaft_axis(
+    mesh: &TriMesh,
+    joint: &Point3<f64>,
+    initial: &Vector3<f64>,
+    end: ShaftEnd,
+) -> Result<ShaftAxis> {
+    let samples = samples(mesh);
+    let mut axis = initial
+        .try_normalize(1e-12)
+        .ok_or_else(|| Error::invalid("shaft axis: zero initial direction"))?;
+    let mut fit = None;
+    for _ in 0..3 {
+        let height = |p: &Point3<f64>| (p - joint).dot(&axis);
+        let (lo, hi) = match end {
+            ShaftEnd::Proximal => {
+                let top = mesh.vertices.iter().map(height).fold(f64::MIN, f64::max);
+                (SHAFT_START_MM, top - CUT_MARGIN_MM)
+            }
+            ShaftEnd::Distal => {
+                let bottom = mesh.vertices.iter().map(height).fold(f64::MAX, f64::min);
+                (bottom + CUT_MARGIN_MM, -SHAFT_START_MM)
+            }
+        };
+        let count = ((hi - lo) / SLICE_MM).floor().max(0.0) as usize;
+        let mut bins: Vec<(Vector3<f64>, f64)> = vec![(Vector3::zeros(), 0.0); count];
+        for s in &samples {
+            if s.n.dot(&axis).abs() > CAP_COSINE {
+                continue;
+            }
+            let h = height(&s.p);
+            if h < lo || h >= lo + count as f64 * SLICE_MM {
+                continue;
+            }
+            let bin = &mut bins[((h - lo) / SLICE_MM) as usize];
+            bin.0 += s.p.coords * s.area;
+            bin.1 += s.area;
+        }
+        // A slice needs a ring's worth of surface: at least 5 mm² (a 2 mm ring of ~1 mm
+        // radius); real shafts give hundreds.
+        let centroids: Vec<Vector3<f64>> = bins
+            .iter()
+            .filter(|(_, a)| *a > 5.0)
+            .map(|(s, a)| s / *a)
+            .collect();
+        if centroids.len() < 3 {
+            crate::bail!(
+                "shaft axis: only {} cross-sections of the imaged shaft beyond {SHAFT_START_MM} mm from the joint (the bone is cut too close to the joint); give Chip/Cank in a landmarks file",
+                centroids.len()
+            );
+        }
+        let mean = centroids.iter().sum::<Vector3<f64>>() / centroids.len() as f64;
+        let scatter = centroids.iter().fold(Matrix3::zeros(), |m, c| {
+            m + (c - mean) * (c - mean).transpose()
+        });
+        let eig = SymmetricEigen::new(scatter);
+        let i = eig.eigenvalues.imax();
+        let mut dir: Vector3<f64> = eig.eigenvectors.column(i).into_owned().normalize();
+        if dir.dot(&axis) < 0.0 {
+            dir = -dir;
+        }
+        let rms = (centroids
+            .iter()
+            .map(|c| {
+                let d = c - mean;
+                (d - dir * d.dot(&dir)).norm_squared()
+            })
+            .sum::<f64>()
+            / centroids.len() as f64)
+            .sqrt();
+        axis = dir;
+        fit = Some(ShaftAxis {
+            point: Point3::from(mean),
+            direction: dir,
+            slices: centroids.len(),
+            rms_mm: rms,
+        });
+    }
+    Ok(fit.expect("three iterations ran"))
+}
+
+/// The vertex maximising `score` among those passing `keep`.
+fn argmax<'a>(
+    points: impl Iterator<Item = &'a Point3<f64>>,
+    keep: impl Fn(&Point3<f64>) -> bool,
+    score: impl Fn(&Point3<f64>) -> f64,
+) -> Option<Point3<f64>> {
+    points
+        .filter(|p| keep(p))
+        .map(|p| (score(p), *p))
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, p)| p)
+}
+
+/// Detect the landmarks, the shaft axes and the bone frames of a knee (method in the module
+/// doc). Needs the femur, the tibia and both tibial cartilage plates.
+pub fn detect_landmarks(
+    meshes: &BTreeMap<Structure, TriMesh>,
+    side: Side,
+) -> Result<DetectedAnatomy> {
+    let femur = required(meshes, Structure::Femur)?;
+    let tibia = required(meshes, Structure::Tibia)?;
+    let medial_plate = required(meshes, Structure::MedialTibialCartilage)?;
+    let lateral_plate = required(meshes, Structure::LateralTibialCartilage)?;
+    let c_femur = femur.surface_centroid();
+    let c_tibia = tibia.surface_centroid();
+    let c_medial = medial_plate.surface_centroid();
+    let c_lateral = lateral_plate.surface_centroid();
+    let superior = (c_femur - c_tibia)
+        .try_normalize(1e-9)
+        .ok_or_else(|| Error::invalid("landmarks: femur and tibia centroids coincide"))?;
+    let joint = Point3::from((c_medial.coords + c_lateral.coords) / 2.0);
+
+    let femur_shaft = shaft_axis(femur, &joint, &superior, ShaftEnd::Proximal)
+        .map_err(|e| Error::invalid(format!("femur: {e}")))?;
+    let tibia_shaft = shaft_axis(tibia, &joint, &superior, ShaftEnd::Distal)
+        .map_err(|e| Error::invalid(format!("tibia: {e}")))?;
+
+    // Femur, in its shaft's directions.
+    let z = femur_shaft.direction;
+    let lat = reject(c_lateral - c_medial, &z).ok_or_else(|| {
+        Error::invalid("landmarks: the tibial plates lie along the femoral shaft")
+    })?;
+    let ant = z.cross(&(lat * lateral_sign(side)));
+    let h = |p: &Point3<f64>| p.coords.dot(&z);
+    let ml = |p: &Point3<f64>| p.coords.dot(&lat);
+    let ap = |p: &Point3<f64>| p.coords.dot(&ant);
+    let distal = femur.vertices.iter().map(h).fold(f64::MAX, f64::min);
+    let condylar = |p: &Point3<f64>| h(p) <= distal + CONDYLAR_REGION_MM;
+    let none = |what: &str| Error::invalid(format!("landmarks: found no femur vertex for {what}"));
+    let lepi = argmax(femur.vertices.iter(), condylar, ml).ok_or_else(|| none("Lepi"))?;
+    let mepi = argmax(femur.vertices.iter(), condylar, |p| -ml(p)).ok_or_else(|| none("Mepi"))?;
+    let width = ml(&lepi) - ml(&mepi);
+    let mid = (ml(&lepi) + ml(&mepi)) / 2.0;
+    let mppc = argmax(
+        femur.vertices.iter(),
+        |p| condylar(p) && ml(p) < mid - 0.15 * width,
+        |p| -ap(p),
+    )
+    .ok_or_else(|| none("Mppc"))?;
+    let lppc = argmax(
+        femur.vertices.iter(),
+        |p| condylar(p) && ml(p) > mid + 0.15 * width,
+        |p| -ap(p),
+    )
+    .ok_or_else(|| none("Lppc"))?;
+    let (ap_lo, ap_hi) = femur
+        .vertices
+        .iter()
+        .filter(|p| condylar(p))
+        .fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+            (lo.min(ap(p)), hi.max(ap(p)))
+        });
+    let ap_mid = (ap_lo + ap_hi) / 2.0;
+    let ofem = argmax(
+        femur.vertices.iter(),
+        |p| condylar(p) && (ml(p) - mid).abs() <= MIDPLANE_HALF_MM && ap(p) < ap_mid,
+        |p| -h(p),
+    )
+    .ok_or_else(|| none("Ofem"))?;
+
+    // Tibia, in its shaft's directions.
+    let zt = tibia_shaft.direction;
+    let plate_top = |m: &TriMesh| {
+        let s = samples(m);
+        weighted_centroid(s.iter().filter(|x| x.n.dot(&zt) > 0.5)).map(|(c, _)| c)
+    };
+    let mctc = plate_top(medial_plate)
+        .ok_or_else(|| Error::invalid("landmarks: the medial plate has no upper surface"))?;
+    let lctc = plate_top(lateral_plate)
+        .ok_or_else(|| Error::invalid("landmarks: the lateral plate has no upper surface"))?;
+    let lat_t = reject(lctc - mctc, &zt)
+        .ok_or_else(|| Error::invalid("landmarks: the tibial plates lie along the tibial shaft"))?;
+    let ant_t = zt.cross(&(lat_t * lateral_sign(side)));
+    let ht = |p: &Point3<f64>| p.coords.dot(&zt);
+    let mlt = |p: &Point3<f64>| p.coords.dot(&lat_t);
+    let apt = |p: &Point3<f64>| p.coords.dot(&ant_t);
+    let (m, l) = (mlt(&mctc), mlt(&lctc));
+    let span = l - m;
+    let mid_t = (m + l) / 2.0;
+    let ap_c = (apt(&mctc) + apt(&lctc)) / 2.0;
+    let in_strip = |p: &Point3<f64>| {
+        let x = mlt(p);
+        x >= m + 0.25 * span && x <= l - 0.25 * span && (apt(p) - ap_c).abs() <= 0.4 * span
+    };
+    let medial_spine = argmax(tibia.vertices.iter(), |p| in_strip(p) && mlt(p) < mid_t, ht)
+        .ok_or_else(|| Error::invalid("landmarks: no tibia between the plates (medial spine)"))?;
+    let lateral_spine = argmax(
+        tibia.vertices.iter(),
+        |p| in_strip(p) && mlt(p) >= mid_t,
+        ht,
+    )
+    .ok_or_else(|| Error::invalid("landmarks: no tibia between the plates (lateral spine)"))?;
+    let otib = Point3::from((medial_spine.coords + lateral_spine.coords) / 2.0);
+
+    let landmarks = Landmarks {
+        lepi,
+        mepi,
+        mppc,
+        lppc,
+        ofem,
+        chip: None,
+        mctc,
+        lctc,
+        otib,
+        cank: None,
+    };
+    let sources = landmarks
+        .iter()
+        .map(|(n, _)| (n.to_string(), PointSource::Automatic))
+        .collect();
+    let mut anatomy = DetectedAnatomy {
+        side,
+        landmarks,
+        sources,
+        // Placeholders, replaced just below.
+        femur_frame: BoneFrame::new(Point3::origin(), nalgebra::Rotation3::identity()),
+        tibia_frame: BoneFrame::new(Point3::origin(), nalgebra::Rotation3::identity()),
+        femur_shaft,
+        tibia_shaft,
+    };
+    anatomy.rebuild_frames()?;
+    Ok(anatomy)
+}
+
+/// The attachment point names a landmarks file may set: `NAME.femur` for a ligament's
+/// femoral end and `NAME.tibia` (or `NAME.fibula`, the same point) for its distal end, NAME
+/// being one of the 15 bundles of [`super::atlas::LIGAMENT_NAMES`].
+pub fn is_attachment_name(name: &str) -> bool {
+    name.rsplit_once('.').is_some_and(|(lig, end)| {
+        super::atlas::LIGAMENT_NAMES.contains(&lig) && matches!(end, "femur" | "tibia" | "fibula")
+    })
+}
+
+/// Read a landmarks file: user positions (world mm) of any subset of the landmarks
+/// ([`LANDMARK_NAMES`]) and ligament attachments ([`is_attachment_name`]).
+///
+/// TOML (`.toml`, or any file not starting with `{`):
+///
+/// ```toml
+/// Lepi = [-40.0, 10.0, 25.0]       # or under a [landmarks] table
+/// [attachments]                    # optional table name; top-level keys work too
+/// aACL.femur = [1.0, 2.0, 3.0]     # a dotted key: the femoral end of aACL
+/// LCL.fibula = [4.0, 5.0, 6.0]     # the distal end (`.tibia` means the same)
+/// ```
+///
+/// JSON (`.json`, or text starting with `{`): `{"Lepi": [x, y, z], "aACL.femur": [x, y, z]}`,
+/// nested objects (`{"landmarks": {...}}`, `{"aACL": {"femur": [...]}}`) being read like
+/// TOML tables. Unknown names are errors that name them; so are values other than three
+/// finite numbers.
+pub fn read_landmarks_file(path: impl AsRef<Path>) -> Result<BTreeMap<String, [f64; 3]>> {
+    let path = path.as_ref();
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let json = match path.extension().and_then(|e| e.to_str()) {
+        Some(e) if e.eq_ignore_ascii_case("json") => true,
+        Some(e) if e.eq_ignore_ascii_case("toml") => false,
+        _ => text.trim_start().starts_with('{'),
+    };
+    parse_landmarks(&text, json).map_err(|e| e.in_file(path))
+}
+
+/// [`read_landmarks_file`] of in-memory text.
+pub fn parse_landmarks(text: &str, json: bool) -> Result<BTreeMap<String, [f64; 3]>> {
+    let value: serde_json::Value = if json {
+        serde_json::from_str(text).map_err(|e| Error::invalid(format!("JSON: {e}")))?
+    } else {
+        let table: toml::Table = toml::from_str(text)
+            .map_err(|e| Error::invalid(format!("TOML: {}", e.message().trim())))?;
+        serde_json::to_value(table).map_err(|e| Error::invalid(format!("TOML: {e}")))?
+    };
+    let serde_json::Value::Object(top) = value else {
+        crate::bail!("a landmarks file must be a table of names");
+    };
+    let mut out = BTreeMap::new();
+    let mut unknown = Vec::new();
+    let mut bad = Vec::new();
+    flatten("", &top, &mut out, &mut unknown, &mut bad);
+    if !bad.is_empty() {
+        crate::bail!(
+            "these entries are not three finite numbers [x, y, z]: {}",
+            bad.join(", ")
+        );
+    }
+    if !unknown.is_empty() {
+        crate::bail!(
+            "unknown landmark or attachment names: {} (landmarks: {}; attachments: LIGAMENT.femur / LIGAMENT.tibia / LIGAMENT.fibula with LIGAMENT one of {})",
+            unknown.join(", "),
+            LANDMARK_NAMES.join(", "),
+            super::atlas::LIGAMENT_NAMES.join(", ")
+        );
+    }
+    Ok(out)
+}
+
+fn flatten(
+    prefix: &str,
+    table: &serde_json::Map<String, serde_json::Value>,
+    out: &mut BTreeMap<String, [f64; 3]>,
+    unknown: &mut Vec<String>,
+    bad: &mut Vec<String>,
+) {
+    for (key, value) in table {
+        // `[landmarks]` and `[attachments]` only group entries at the top level.
+        let name = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match value {
+            serde_json::Value::Object(inner)
+                if prefix.is_empty() && (key == "landmarks" || key == "attachments") =>
+            {
+                flatten("", inner, out, unknown, bad)
+            }
+            serde_json::Value::Object(inner) => flatten(&name, inner, out, unknown, bad),
+            _ if !(LANDMARK_NAMES.contains(&name.as_str()) || is_attachment_name(&name)) => {
+                unknown.push(name)
+            }
+            serde_json::Value::Array(items) if items.len() == 3 => {
+                let xyz: Vec<f64> = items.iter().filter_map(|v| v.as_f64()).collect();
+                if xyz.len() == 3 && xyz.iter().all(|v| v.is_finite()) {
+                    out.insert(name, [xyz[0], xyz[1], xyz[2]]);
+                } else {
+                    bad.push(name);
+                }
+            }
+            _ => bad.push(name),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Rotation3;
+
+    /// A closed cylinder (with flat caps) from `a` to `b`, radius `r`.
+    fn cylinder(a: Point3<f64>, b: Point3<f64>, r: f64, around: usize, rings: usize) -> TriMesh {
+        let axis = (b - a).normalize();
+        let u = reject(Vector3::x(), &axis).unwrap_or_else(|| reject(Vector3::y(), &axis).unwrap());
+        let v = axis.cross(&u);
+        let mut vertices = Vec::new();
+        for i in 0..=rings {
+            let c = a + (b - a) * (i as f64 / rings as f64);
+            for j in 0..around {
+                let t = std::f64::consts::TAU * j as f64 / around as f64;
+                vertices.push(c + (u * t.cos() + v * t.sin()) * r);
+            }
+        }
+        let bottom = vertices.len() as u32;
+        vertices.push(a);
+        let top = vertices.len() as u32;
+        vertices.push(b);
+        let idx = |i: usize, j: usize| (i * around + j % around) as u32;
+        let mut triangles = Vec::new();
+        for i in 0..rings {
+            for j in 0..around {
+                triangles.push([idx(i, j), idx(i, j + 1), idx(i + 1, j + 1)]);
+                triangles.push([idx(i, j), idx(i + 1, j + 1), idx(i + 1, j)]);
+            }
+        }
+        for j in 0..around {
+            triangles.push([bottom, idx(0, j + 1), idx(0, j)]);
+            triangles.push([top, idx(rings, j), idx(rings, j + 1)]);
+        }
+        TriMesh::new(vertices, triangles)
+    }
+
+    #[test]
+    fn synthetic_cylinder_is_outward_closed() {
+        let m = cylinder(Point3::origin(), Point3::new(0.0, 0.0, 10.0), 2.0, 64, 4);
+        let expected = std::f64::consts::PI * 4.0 * 10.0;
+        assert!((m.signed_volume_mm3() - expected).abs() / expected < 0.01);
+    }
+
+    /// A tilted shaft whose cut end is oblique: the cap is skipped, the axis is found to
+    /// well under a degree from a start 15° off.
+    #[test]
+    fn shaft_axis_of_a_tilted_cylinder_is_its_axis() {
+        let tilt = Rotation3::from_axis_angle(&Vector3::x_axis(), 0.2)
+            * Rotation3::from_axis_angle(&Vector3::y_axis(), -0.1);
+        let dir = tilt * Vector3::z();
+        let a = Point3::new(3.0, -2.0, 1.0);
+        let mesh = cylinder(a, a + dir * 120.0, 12.0, 96, 60);
+        let start = Rotation3::from_axis_angle(&Vector3::x_axis(), 0.26) * dir;
+        let fit = shaft_axis(&mesh, &a, &start, ShaftEnd::Proximal).unwrap();
+        assert!(
+            fit.direction.dot(&dir) > (0.05f64).to_radians().cos(),
+            "{fit:?}"
+        );
+        let off = fit.point - a;
+        assert!((off - dir * off.dot(&dir)).norm() < 0.05, "{fit:?}");
+        assert!(fit.slices > 30 && fit.rms_mm < 0.05, "{fit:?}");
+        // The same for a distal shaft (a tibia below its joint).
+        let b = a + dir * 120.0;
+        let tib = shaft_axis(&mesh, &b, &start, ShaftEnd::Distal).unwrap();
+        assert!(
+            tib.direction.dot(&dir) > (0.05f64).to_radians().cos(),
+            "{tib:?}"
+        );
+    }
+
+    #[test]
+    fn a_shaft_cut_short_is_an_error() {
+        let mesh = cylinder(Point3::origin(), Point3::new(0.0, 0.0, 30.0), 10.0, 32, 10);
+        let err = shaft_axis(&mesh, &Point3::origin(), &Vector3::z(), ShaftEnd::Proximal)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("Chip"), "{err}");
+    }
+
+    #[test]
+    fn landmark_names_round_trip_through_get_and_set() {
+        let p = Point3::origin();
+        let mut l = Landmarks {
+            lepi: p,
+            mepi: p,
+            mppc: p,
+            lppc: p,
+            ofem: p,
+            chip: None,
+            mctc: p,
+            lctc: p,
+            otib: p,
+            cank: None,
+        };
+        assert_eq!(l.iter().count(), 8, "Chip and Cank unset");
+        for (i, name) in LANDMARK_NAMES.iter().enumerate() {
+            l.set(name, Point3::new(i as f64, 0.0, 0.0)).unwrap();
+        }
+        for (i, name) in LANDMARK_NAMES.iter().enumerate() {
+            assert_eq!(l.get(name), Some(Point3::new(i as f64, 0.0, 0.0)));
+        }
+        assert!(l.set("Hip", p).is_err());
+        assert_eq!(l.get("Hip"), None);
+    }
+
+    #[test]
+    fn toml_and_json_landmark_files_parse_alike() {
+        let toml = "Lepi = [1, 2, 3]\n[landmarks]\nMepi = [4.0, 5.0, 6.0]\n\
+                    [attachments]\naACL.femur = [7, 8, 9]\nLCL.fibula = [1, 1, 1]\n";
+        let json = r#"{"Lepi": [1, 2, 3], "landmarks": {"Mepi": [4, 5, 6]},
+                       "aACL.femur": [7, 8, 9], "LCL": {"fibula": [1, 1, 1]}}"#;
+        let a = parse_landmarks(toml, false).unwrap();
+        let b = parse_landmarks(json, true).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a["aACL.femur"], [7.0, 8.0, 9.0]);
+        assert_eq!(a.len(), 4);
+    }
+
+    #[test]
+    fn unknown_names_and_bad_values_are_refused_by_name() {
+        let err = parse_landmarks(
+            "Lepi = [1, 2, 3]\nHip = [0, 0, 0]\nXCL.femur = [1,2,3]\n",
+            false,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("Hip") && err.contains("XCL.femur"), "{err}");
+        let err = parse_landmarks(r#"{"Otib": [1, 2]}"#, true)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("Otib"), "{err}");
+        let err = parse_landmarks(r#"{"aACL": {"middle": [1, 2, 3]}}"#, true)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("aACL.middle"), "{err}");
+    }
+}
