@@ -305,7 +305,7 @@ fn every_attachment_lies_on_its_bone_surface() {
 fn ligament_lengths_at_the_mri_pose_are_plausible() {
     // Ranges: cruciates 25–45 mm; LCL 45–75 mm; sMCL 60–110 mm (its tibial insertion is
     // held 10 mm above the cut end of the imaged tibia, which shortens it a little); the
-    // short medial, posterior and capsular elements 5–60 mm.
+    // short medial, posterior and capsular elements 5–60 mm (the oblique OPL 30–75).
     let ranges: BTreeMap<&str, (f64, f64)> = [
         ("aACL", (25.0, 45.0)),
         ("pACL", (25.0, 45.0)),
@@ -314,6 +314,7 @@ fn ligament_lengths_at_the_mri_pose_are_plausible() {
         ("sMCL", (60.0, 110.0)),
         ("LCL", (45.0, 75.0)),
         ("ALL", (25.0, 60.0)),
+        ("OPL", (30.0, 75.0)),
     ]
     .into_iter()
     .collect();

@@ -79,7 +79,7 @@ enum Ref {
     Mepi,
     Mppc,
     Lppc,
-    Ofem,
+    #[allow(dead_code)]
     Mctc,
     Lctc,
     Otib,
@@ -130,29 +130,31 @@ const fn bundle(name: &'static str, femur: Site, distal: Site, distal_body: Body
 const ATLAS: [Bundle; 15] = {
     use Ref::*;
     [
-        // Cruciates (Girgis 1975; Amis & Dawkins 1991). Femoral: notch walls, from Ofem.
+        // Cruciates (Girgis 1975; Amis & Dawkins 1991). Femoral: the notch walls, described
+        // from the posterior condyles (whose inner walls they are), which locate the notch
+        // more reliably than Ofem.
         bundle(
             "aACL",
-            site(Ofem, [9.0, -6.0, -2.0], MEDIAL),
+            site(Lppc, [-11.0, 6.0, 3.0], MEDIAL),
             site(Otib, [-2.0, 10.0, -3.0], UP),
             Body::Tibia,
         ),
         bundle(
             "pACL",
-            site(Ofem, [10.0, 0.0, -10.0], MEDIAL),
+            site(Lppc, [-10.0, 4.0, -4.0], MEDIAL),
             site(Otib, [2.0, 5.0, -3.0], UP),
             Body::Tibia,
         ),
         bundle(
             "aPCL",
-            site(Ofem, [-9.0, 12.0, -6.0], LATERAL),
+            site(Mppc, [9.0, 25.0, -4.0], LATERAL),
             site(Otib, [1.0, -16.0, -10.0], [0.0, -1.0, 0.5]),
             Body::Tibia,
         ),
         bundle(
             "pPCL",
-            site(Ofem, [-10.0, 4.0, -14.0], LATERAL),
-            site(Otib, [-1.0, -18.0, -14.0], [0.0, -1.0, 0.3]),
+            site(Mppc, [8.0, 20.0, -8.0], LATERAL),
+            site(Otib, [-1.0, -19.0, -17.0], [0.0, -1.0, 0.3]),
             Body::Tibia,
         ),
         // Lateral side (LaPrade 2003; Claes 2013; Kennedy 2015).
@@ -337,7 +339,6 @@ impl Placer<'_> {
             Ref::Mepi => l.mepi,
             Ref::Mppc => l.mppc,
             Ref::Lppc => l.lppc,
-            Ref::Ofem => l.ofem,
             Ref::Mctc => l.mctc,
             Ref::Lctc => l.lctc,
             Ref::Otib => l.otib,

@@ -17,7 +17,9 @@
 //! 2. **Shaft axes.** The bone surface is sampled at its triangle centroids, weighted by
 //!    triangle area. Slices 2 mm thick perpendicular to the current axis estimate are taken
 //!    through the diaphysis/metaphysis: femur from 35 mm above J to 5 mm below the cut end
-//!    of the imaged bone, tibia from 5 mm above its cut end to 35 mm below J. Triangles whose
+//!    of the imaged bone, tibia from 5 mm above its cut end to 35 mm below J, the cut end
+//!    being the nearest point of the flat cap (an oblique cut would otherwise leave partial
+//!    rings whose centroids tilt the axis further at every iteration). Triangles whose
 //!    normal is within ~53° of the axis (the flat cap where the field of view cuts the bone)
 //!    are left out, so each slice is a ring of the cortex; its area-weighted centroid is a
 //!    point of the axis. A least-squares line (principal direction) through the slice
@@ -67,6 +69,8 @@ const SLICE_MM: f64 = 2.0;
 const SHAFT_START_MM: f64 = 35.0;
 /// ... and stop this far before the cut end of the imaged bone, mm.
 const CUT_MARGIN_MM: f64 = 5.0;
+/// The cut cap is looked for this far from the bone's end along the axis, mm.
+const CAP_SEARCH_MM: f64 = 15.0;
 /// Triangles with |n · axis| above this belong to the cut cap, not the cortex ring.
 const CAP_COSINE: f64 = 0.6;
 /// Height of the condylar region above the most distal femur point, mm.
@@ -301,7 +305,7 @@ fn reject(v: Vector3<f64>, axis: &Vector3<f64>) -> Option<Vector3<f64>> {
     (v - axis * v.dot(axis)).try_normalize(1e-9)
 }
 
-fn required<'a>(meshes: &'a BTreeMap<Structure, TriMesh>, s: Structure) -> Result<&'a TriMesh> {
+fn required(meshes: &BTreeMap<Structure, TriMesh>, s: Structure) -> Result<&TriMesh> {
     meshes
         .get(&s)
         .filter(|m| !m.triangles.is_empty())
@@ -333,14 +337,30 @@ pub fn shaft_axis(
     let mut fit = None;
     for _ in 0..3 {
         let height = |p: &Point3<f64>| (p - joint).dot(&axis);
+        // The cut end: the cap's triangles face out along the axis near the far end. When
+        // the field of view cuts the bone obliquely to the axis, slices between the cap's
+        // nearest and farthest points are partial rings with biased centroids, so the
+        // slices stop short of the cap's nearest point, not of the bone's end.
         let (lo, hi) = match end {
             ShaftEnd::Proximal => {
                 let top = mesh.vertices.iter().map(height).fold(f64::MIN, f64::max);
-                (SHAFT_START_MM, top - CUT_MARGIN_MM)
+                let cap = samples
+                    .iter()
+                    .filter(|s| s.n.dot(&axis) > CAP_COSINE && height(&s.p) > top - CAP_SEARCH_MM)
+                    .map(|s| height(&s.p))
+                    .fold(top, f64::min);
+                (SHAFT_START_MM, cap - CUT_MARGIN_MM)
             }
             ShaftEnd::Distal => {
                 let bottom = mesh.vertices.iter().map(height).fold(f64::MAX, f64::min);
-                (bottom + CUT_MARGIN_MM, -SHAFT_START_MM)
+                let cap = samples
+                    .iter()
+                    .filter(|s| {
+                        s.n.dot(&axis) < -CAP_COSINE && height(&s.p) < bottom + CAP_SEARCH_MM
+                    })
+                    .map(|s| height(&s.p))
+                    .fold(bottom, f64::max);
+                (cap + CUT_MARGIN_MM, -SHAFT_START_MM)
             }
         };
         let count = ((hi - lo) / SLICE_MM).floor().max(0.0) as usize;
