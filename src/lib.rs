@@ -8,6 +8,7 @@
 //! Units inside the core: millimetres, newtons, seconds, radians. World coordinates are
 //! patient LPS (x towards the patient's left, y posterior, z superior), in millimetres.
 
+pub mod analysis;
 pub mod anatomy;
 pub mod error;
 pub mod imaging;

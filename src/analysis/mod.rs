@@ -1,0 +1,15 @@
+//! Validation statistics: simulated against measured kinematics (paper §2.3.6, Eq. 5,
+//! Table 1).
+//!
+//! [`kinematics_csv`] reads kinematics tables, [`validate`] pairs reference samples with the
+//! simulation and builds the table, [`regression`] holds the statistics.
+
+pub mod kinematics_csv;
+pub mod regression;
+pub mod validate;
+
+pub use kinematics_csv::{KinematicsTable, Motion, Phase};
+pub use regression::{Degenerate, Regression, regress};
+pub use validate::{
+    CSV_HEADER, FlexionRange, Pairing, PairingCounts, ValidationReport, ValidationRow, validate,
+};
