@@ -544,6 +544,21 @@ fn bad_inputs_are_one_line_errors_naming_file_line_column() {
         "{e}"
     );
     assert!(e.starts_with("no overlap in flexion_deg"), "{e}");
+    // A simulated phase whose flexion turns back cannot be interpolated in flexion.
+    let mut back = steps;
+    back[3].flexion = 15.0;
+    let back_sim = files.write("back.csv", &sim_csv(&back));
+    let reference = files.write("ok.csv", "flexion_deg,ml_mm\n10,1\n");
+    let e = validate(&reference, &back_sim, &[])
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        format!(
+            "{}: line 5: flexion turns back within one phase; cannot interpolate",
+            back_sim.display()
+        )
+    );
     let missing = files.dir.path().join("missing.csv");
     let e = validate(&missing, &sim, &[]).unwrap_err().to_string();
     assert!(e.starts_with(&missing.display().to_string()), "{e}");

@@ -22,7 +22,6 @@ const FLEXION_ALIASES: &[&str] = &["flexion"];
 /// A dependent joint motion of passive flexion (paper §2.3.5–2.3.6), named by its
 /// `kinematics.csv` column.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
 pub enum Motion {
     #[serde(rename = "abduction_deg")]
     Abduction,
@@ -167,7 +166,7 @@ impl KinematicsTable {
                 FLEXION_ALIASES.join(", ")
             );
         };
-        let has = |col: Column| columns.iter().any(|c| *c == Some(col));
+        let has = |col: Column| columns.contains(&Some(col));
         let mut table = KinematicsTable {
             lines: Vec::new(),
             flexion: Vec::new(),
