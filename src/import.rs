@@ -1,6 +1,8 @@
 //! Segmentation → model directory: one closed, remeshed surface per structure, the side,
 //! and `model.toml`.
 
+use crate::anatomy::atlas::{apply_attachment_overrides, place_attachments};
+use crate::anatomy::landmarks::detect_landmarks;
 use crate::anatomy::side::detect_side;
 use crate::imaging::surface::{IsoSurfaceParams, LabelExtent, label_extents, label_isosurface};
 use crate::imaging::{LabelVolume, nrrd};
@@ -8,9 +10,12 @@ use crate::mesh::remesh::{
     connected_components, isotropic_remesh, taubin_smooth, triangle_quality_stats,
 };
 use crate::mesh::{TriMesh, topology};
-use crate::model::{KneeModel, ModelFile, SCHEMA_VERSION, Side, SourceInfo, StructureEntry};
+use crate::model::{
+    FrameEntry, KneeModel, ModelFile, SCHEMA_VERSION, Side, SourceInfo, StructureEntry,
+};
 use crate::structures::{LabelMapping, Structure};
 use crate::{Error, Result};
+use nalgebra::Point3;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -73,6 +78,9 @@ pub struct ImportOptions {
     pub labels: LabelMapping,
     /// `None` detects the side from the anatomy.
     pub side: Option<Side>,
+    /// User landmarks and attachments (world mm) that replace the automatic ones, as read
+    /// by [`crate::anatomy::landmarks::read_landmarks_file`].
+    pub landmarks: BTreeMap<String, [f64; 3]>,
 }
 
 /// One row of the import table.
@@ -287,7 +295,7 @@ pub fn build_model(
             .collect(),
         kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
     };
-    let (model, mut report) = finish_model(meshes, &origins, source, options.side);
+    let (model, mut report) = finish_model(meshes, &origins, source, options)?;
     report.missing_optional = missing_optional;
     report.warnings.splice(0..0, warnings);
     report.seconds = start.elapsed().as_secs_f64();
@@ -307,7 +315,7 @@ struct StructureOrigin {
 /// reported in the warnings.
 pub fn assemble_model(
     meshes: BTreeMap<Structure, TriMesh>,
-    side: Option<Side>,
+    options: &ImportOptions,
 ) -> Result<(KneeModel, ImportReport)> {
     let start = Instant::now();
     let missing: Vec<_> = Structure::ALL
@@ -337,7 +345,7 @@ pub fn assemble_model(
         .into_iter()
         .filter(|s| !meshes.contains_key(s))
         .collect();
-    let (model, mut report) = finish_model(meshes, &origins, source, side);
+    let (model, mut report) = finish_model(meshes, &origins, source, options)?;
     report.missing_optional = missing_optional;
     report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
@@ -348,8 +356,9 @@ fn finish_model(
     meshes: BTreeMap<Structure, TriMesh>,
     origins: &[StructureOrigin],
     source: SourceInfo,
-    side: Option<Side>,
-) -> (KneeModel, ImportReport) {
+    options: &ImportOptions,
+) -> Result<(KneeModel, ImportReport)> {
+    let side = options.side;
     // Held as they will be stored, so the model in memory is the model on disk.
     let meshes: BTreeMap<Structure, TriMesh> = meshes
         .into_iter()
@@ -416,7 +425,7 @@ fn finish_model(
         );
         rows.push(row);
     }
-    let file = ModelFile {
+    let mut file = ModelFile {
         schema_version: SCHEMA_VERSION,
         name: source.segmentation.clone(),
         side,
@@ -427,6 +436,7 @@ fn finish_model(
         ligaments: Vec::new(),
         contact: Default::default(),
     };
+    add_anatomy(&mut file, &meshes, &options.landmarks, &mut warnings)?;
     let report = ImportReport {
         rows,
         missing_optional: Vec::new(),
@@ -435,7 +445,54 @@ fn finish_model(
         warnings,
         seconds: 0.0,
     };
-    (KneeModel { file, meshes }, report)
+    Ok((KneeModel { file, meshes }, report))
+}
+
+/// Landmarks, bone frames and the ligament attachments (paper §2.1.1, §2.3.1), automatic
+/// unless the user gave them. Automatic detection that fails leaves the model without
+/// anatomy and says why in the warnings (the meshes are still worth having); a bad user
+/// override is an error.
+fn add_anatomy(
+    file: &mut ModelFile,
+    meshes: &BTreeMap<Structure, TriMesh>,
+    overrides: &BTreeMap<String, [f64; 3]>,
+    warnings: &mut Vec<String>,
+) -> Result<()> {
+    let detected = match detect_landmarks(meshes, file.side) {
+        Ok(d) => d,
+        Err(e) => {
+            warnings.push(format!(
+                "anatomy: landmarks not detected ({e}); give them with --landmarks"
+            ));
+            return Ok(());
+        }
+    };
+    let anatomy = detected.with_overrides(overrides)?;
+    let (mut ligaments, atlas_warnings) = place_attachments(meshes, &anatomy, file.side)?;
+    warnings.extend(atlas_warnings);
+    apply_attachment_overrides(&mut ligaments, overrides)?;
+    for attachment in ligaments.iter_mut().flat_map(|l| l.path.iter_mut()) {
+        let local = anatomy.to_bone_mm(attachment.body, &Point3::from(attachment.position_mm));
+        attachment.position_bone_mm = Some(local.coords.into());
+    }
+    file.landmarks = anatomy.model_landmarks();
+    file.frames = [
+        ("femur", &anatomy.femur_frame),
+        ("tibia", &anatomy.tibia_frame),
+    ]
+    .into_iter()
+    .map(|(name, f)| {
+        let entry = FrameEntry {
+            origin_mm: f.origin.coords.into(),
+            x_axis: f.axis_x().into(),
+            y_axis: f.axis_y().into(),
+            z_axis: f.axis_z().into(),
+        };
+        (name.to_string(), entry)
+    })
+    .collect();
+    file.ligaments = ligaments;
+    Ok(())
 }
 
 /// Two plates from one shared label: the lateral plate is the one nearer the fibula.

@@ -2,6 +2,7 @@
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
+use kneesim::anatomy::landmarks::read_landmarks_file;
 use kneesim::imaging::read_label_map;
 use kneesim::import::{self, EMBEDDED_NAME, ImportOptions, ImportReport};
 use kneesim::model::{KneeModel, Side};
@@ -32,6 +33,28 @@ enum Command {
         #[arg(long)]
         model: Option<PathBuf>,
     },
+    /// Print every landmark, the bone frames and the ligament attachments, with who set them.
+    Landmarks {
+        /// Model directory (default: import the embedded knee in memory).
+        #[arg(long)]
+        model: Option<PathBuf>,
+    },
+    /// Compare simulated kinematics with a measured reference by per-motion regression
+    /// (paper §2.3.6, Eq. 5): slope, intercept, RMSE, R², adjusted R², p-value.
+    Validate {
+        /// Reference kinematics CSV (`flexion_deg` and any of the five dependent motions).
+        #[arg(long)]
+        reference: PathBuf,
+        /// Simulated `kinematics.csv`.
+        #[arg(long)]
+        simulated: PathBuf,
+        /// Flexion range `A:B` in degrees (inclusive); several allowed; default the overlap.
+        #[arg(long = "range", value_name = "A:B")]
+        ranges: Vec<kneesim::analysis::FlexionRange>,
+        /// Directory for validation.csv and validation.json (default: print only).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
     /// Check mesh files (STL, OBJ, PLY): closed, manifold, outward-oriented.
     CheckMesh {
         #[arg(required = true)]
@@ -57,6 +80,10 @@ struct ImportArgs {
     /// Which knee; `auto` detects it from the anatomy.
     #[arg(long, value_enum, default_value_t = SideArg::Auto)]
     side: SideArg,
+    /// Landmarks and attachments that replace the automatic ones (TOML or JSON, world mm):
+    /// `Lepi = [x, y, z]`, `aACL.femur = [x, y, z]`, … (see `docs/model-format.md`).
+    #[arg(long, value_name = "FILE")]
+    landmarks: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -72,6 +99,13 @@ fn main() -> ExitCode {
         None => main_job(),
         Some(Command::Import(args)) => run_import(&args).map(|_| ()),
         Some(Command::Info { model }) => info(model.as_deref()),
+        Some(Command::Landmarks { model }) => landmarks(model.as_deref()),
+        Some(Command::Validate {
+            reference,
+            simulated,
+            ranges,
+            output,
+        }) => validate(&reference, &simulated, &ranges, output.as_deref()),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
     };
     match result {
@@ -92,6 +126,7 @@ fn main_job() -> Result<()> {
         labels: None,
         meshes: Vec::new(),
         side: SideArg::Auto,
+        landmarks: None,
     };
     run_import(&args)?;
     Ok(())
@@ -102,6 +137,20 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
         SideArg::Auto => None,
         SideArg::Right => Some(Side::Right),
         SideArg::Left => Some(Side::Left),
+    };
+    // Arguments first: a typo should not wait for a large file to decode.
+    let labels = match &args.labels {
+        Some(spec) => LabelMapping::default().with_overrides(spec)?,
+        None => LabelMapping::default(),
+    };
+    let landmarks = match &args.landmarks {
+        Some(path) => read_landmarks_file(path)?,
+        None => Default::default(),
+    };
+    let options = ImportOptions {
+        labels,
+        side,
+        landmarks,
     };
     if !args.meshes.is_empty() {
         let mut meshes = std::collections::BTreeMap::new();
@@ -114,22 +163,16 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
                 .map_err(|e| Error::invalid(format!("--mesh: {e}")))?;
             meshes.insert(structure, kneesim::mesh::io::read_mesh(Path::new(file))?);
         }
-        let (model, report) = import::assemble_model(meshes, side)?;
+        let (model, report) = import::assemble_model(meshes, &options)?;
         model.save(&args.output)?;
         print_import_report(&report);
         println!("model written to {}", args.output.display());
         return Ok(report);
     }
-    // Arguments first: a typo should not wait for a large file to decode.
-    let labels = match &args.labels {
-        Some(spec) => LabelMapping::default().with_overrides(spec)?,
-        None => LabelMapping::default(),
-    };
     let (volume, name) = match &args.segmentation {
         Some(path) => (read_label_map(path)?, path.display().to_string()),
         None => (import::embedded_volume()?, EMBEDDED_NAME.to_string()),
     };
-    let options = ImportOptions { labels, side };
     let bar = progress_bar(10, "meshing structures");
     let (model, report) = import::build_model(&volume, &name, &options, &|s, total| {
         bar.set_length(total as u64);
@@ -171,20 +214,20 @@ fn print_import_report(report: &ImportReport) {
     }
 }
 
-fn info(model: Option<&Path>) -> Result<()> {
-    let model = match model {
-        Some(dir) => KneeModel::load(dir)?,
+/// A model directory, or the embedded knee imported in memory.
+fn load_model(model: Option<&Path>) -> Result<KneeModel> {
+    match model {
+        Some(dir) => KneeModel::load(dir),
         None => {
             let volume = import::embedded_volume()?;
-            import::build_model(
-                &volume,
-                EMBEDDED_NAME,
-                &ImportOptions::default(),
-                &|_, _| {},
-            )?
-            .0
+            let options = ImportOptions::default();
+            Ok(import::build_model(&volume, EMBEDDED_NAME, &options, &|_, _| {})?.0)
         }
-    };
+    }
+}
+
+fn info(model: Option<&Path>) -> Result<()> {
+    let model = load_model(model)?;
     println!(
         "{}: {} knee, schema {}",
         model.file.name,
@@ -204,6 +247,35 @@ fn info(model: Option<&Path>) -> Result<()> {
             e.volume_mm3,
             e.mesh
         );
+    }
+    Ok(())
+}
+
+fn landmarks(model: Option<&Path>) -> Result<()> {
+    let model = load_model(model)?;
+    print!(
+        "{}",
+        kneesim::anatomy::landmarks::model_anatomy_table(&model.file)
+    );
+    Ok(())
+}
+
+fn validate(
+    reference: &Path,
+    simulated: &Path,
+    ranges: &[kneesim::analysis::FlexionRange],
+    output: Option<&Path>,
+) -> Result<()> {
+    let report = kneesim::analysis::validate(reference, simulated, ranges)?;
+    print!("{}", report.table());
+    if let Some(dir) = output {
+        kneesim::output::write_directory_atomically(dir, |tmp| {
+            std::fs::write(tmp.join(kneesim::output::OUTPUT_MARKER), "")
+                .map_err(|e| Error::io(tmp, e))?;
+            report.write_csv(&tmp.join("validation.csv"))?;
+            report.write_json(&tmp.join("validation.json"))
+        })?;
+        println!("written to {}", dir.display());
     }
     Ok(())
 }

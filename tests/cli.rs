@@ -48,6 +48,8 @@ fn help_works_for_every_command() {
         vec!["--help"],
         vec!["import", "--help"],
         vec!["info", "--help"],
+        vec!["landmarks", "--help"],
+        vec!["validate", "--help"],
         vec!["check-mesh", "--help"],
     ] {
         let out = kneesim(&args, dir.path());

@@ -115,7 +115,10 @@ fn the_embedded_knee_is_a_right_knee_and_its_mirror_a_left_one() {
     let (mirrored, report) = import::build_model(
         &volume,
         "mirrored",
-        &ImportOptions { labels, side: None },
+        &ImportOptions {
+            labels,
+            ..Default::default()
+        },
         &|_, _| {},
     )
     .unwrap();
@@ -148,7 +151,10 @@ fn a_label_map_without_the_required_structures_is_refused() {
     let err = import::build_model(
         &volume,
         "x",
-        &ImportOptions { labels, side: None },
+        &ImportOptions {
+            labels,
+            ..Default::default()
+        },
         &|_, _| {},
     )
     .unwrap_err()
@@ -158,4 +164,55 @@ fn a_label_map_without_the_required_structures_is_refused() {
         "{err}"
     );
     assert!(!err.contains('\n'), "one line: {err}");
+}
+
+#[test]
+fn the_import_writes_landmarks_frames_and_the_fifteen_ligaments() {
+    let (model, report) = embedded();
+    let f = &model.file;
+    for name in [
+        "Lepi", "Mepi", "Mppc", "Lppc", "Ofem", "Mctc", "Lctc", "Otib",
+    ] {
+        assert!(
+            f.landmarks.contains_key(name),
+            "{name}: {:?}",
+            report.warnings
+        );
+    }
+    assert_eq!(f.frames.len(), 2);
+    let mut names: Vec<_> = f.ligaments.iter().map(|l| l.name.as_str()).collect();
+    names.sort_unstable();
+    let mut expected = [
+        "aACL", "pACL", "aPCL", "pPCL", "dMCLa", "dMCLp", "oMCLa", "oMCLp", "sMCL", "ALL", "LCL",
+        "OPL", "APL", "mCAP", "lCAP",
+    ];
+    expected.sort_unstable();
+    assert_eq!(names, expected);
+    // Each attachment's bone-frame coordinates map back to its world position.
+    for lig in &f.ligaments {
+        for a in &lig.path {
+            let frame = &f.frames[if a.body == kneesim::model::Body::Femur {
+                "femur"
+            } else {
+                "tibia"
+            }];
+            let local = a.position_bone_mm.expect("bone-frame position written");
+            let world: Vec<f64> = (0..3)
+                .map(|i| {
+                    frame.origin_mm[i]
+                        + frame.x_axis[i] * local[0]
+                        + frame.y_axis[i] * local[1]
+                        + frame.z_axis[i] * local[2]
+                })
+                .collect();
+            for i in 0..3 {
+                assert!(
+                    (world[i] - a.position_mm[i]).abs() < 1e-9,
+                    "{}: {world:?} vs {:?}",
+                    lig.name,
+                    a.position_mm
+                );
+            }
+        }
+    }
 }

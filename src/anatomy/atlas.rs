@@ -470,11 +470,13 @@ pub fn place_attachments(
                 Attachment {
                     body: Body::Femur,
                     position_mm: femoral.coords.into(),
+                    position_bone_mm: None,
                     source: PointSource::Automatic,
                 },
                 Attachment {
                     body: distal_body,
                     position_mm: distal_point.coords.into(),
+                    position_bone_mm: None,
                     source: PointSource::Automatic,
                 },
             ],

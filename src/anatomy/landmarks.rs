@@ -670,6 +670,88 @@ fn flatten(
     }
 }
 
+/// The table `kneesim landmarks` prints: every landmark with its source, the bone frames,
+/// and each ligament's attachments in world and bone-frame mm.
+pub fn model_anatomy_table(file: &crate::model::ModelFile) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let xyz = |p: &[f64; 3]| format!("{:>8.2} {:>8.2} {:>8.2}", p[0], p[1], p[2]);
+    let source = |s: PointSource| match s {
+        PointSource::Automatic => "automatic",
+        PointSource::User => "user",
+    };
+    if file.landmarks.is_empty() {
+        let _ = writeln!(
+            out,
+            "no landmarks in this model (import it again, or give --landmarks)"
+        );
+        return out;
+    }
+    let _ = writeln!(out, "{} knee; world LPS mm", file.side.name());
+    let _ = writeln!(
+        out,
+        "{:<8} {:>8} {:>8} {:>8}  source",
+        "landmark", "x_mm", "y_mm", "z_mm"
+    );
+    for name in LANDMARK_NAMES {
+        match file.landmarks.get(name) {
+            Some(l) => {
+                let _ = writeln!(
+                    out,
+                    "{name:<8} {}  {}",
+                    xyz(&l.position_mm),
+                    source(l.source)
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    out,
+                    "{name:<8} {:>26}  (outside the image: shaft axis used)",
+                    "-"
+                );
+            }
+        }
+    }
+    for (bone, f) in &file.frames {
+        let _ = writeln!(
+            out,
+            "{bone} frame: origin {} | X {} | Y {} | Z {}",
+            xyz(&f.origin_mm),
+            xyz(&f.x_axis),
+            xyz(&f.y_axis),
+            xyz(&f.z_axis)
+        );
+    }
+    if !file.ligaments.is_empty() {
+        let _ = writeln!(
+            out,
+            "{:<6} {:<6} {:>8} {:>8} {:>8}  {:>8} {:>8} {:>8}  source",
+            "bundle", "body", "x_mm", "y_mm", "z_mm", "bone_x", "bone_y", "bone_z"
+        );
+    }
+    for lig in &file.ligaments {
+        for a in &lig.path {
+            let body = match a.body {
+                Body::Femur => "femur",
+                Body::Tibia => "tibia",
+                Body::Fibula => "fibula",
+            };
+            let local = a
+                .position_bone_mm
+                .map(|p| xyz(&p))
+                .unwrap_or_else(|| format!("{:>26}", "-"));
+            let _ = writeln!(
+                out,
+                "{:<6} {body:<6} {}  {local}  {}",
+                lig.name,
+                xyz(&a.position_mm),
+                source(a.source)
+            );
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
