@@ -10,6 +10,7 @@
 
 pub mod analysis;
 pub mod anatomy;
+pub mod binary;
 pub mod error;
 pub mod imaging;
 pub mod import;

@@ -7,6 +7,7 @@
 //! that whatever they write reads back. File writes are atomic ([`write_atomically`]).
 
 use super::TriMesh;
+use crate::binary::{ByteOrder, SampleType as PlyScalar};
 use crate::{Error, Result, bail};
 use nalgebra::Point3;
 use std::collections::HashMap;
@@ -526,72 +527,34 @@ enum PlyFormat {
     BinaryBigEndian,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum PlyScalar {
-    I8,
-    U8,
-    I16,
-    U16,
-    I32,
-    U32,
-    F32,
-    F64,
+/// PLY's scalar types by header name (Turk 1994 names and the sized ones).
+fn ply_type(name: &str) -> Option<PlyScalar> {
+    use PlyScalar::*;
+    Some(match name {
+        "char" | "int8" => I8,
+        "uchar" | "uint8" => U8,
+        "short" | "int16" => I16,
+        "ushort" | "uint16" => U16,
+        "int" | "int32" => I32,
+        "uint" | "uint32" => U32,
+        "float" | "float32" => F32,
+        "double" | "float64" => F64,
+        _ => return None,
+    })
 }
 
-impl PlyScalar {
-    /// The type for a header name (both the 1994 names and the sized ones).
-    fn from_name(name: &str) -> Option<Self> {
-        use PlyScalar::*;
-        Some(match name {
-            "char" | "int8" => I8,
-            "uchar" | "uint8" => U8,
-            "short" | "int16" => I16,
-            "ushort" | "uint16" => U16,
-            "int" | "int32" => I32,
-            "uint" | "uint32" => U32,
-            "float" | "float32" => F32,
-            "double" | "float64" => F64,
-            _ => return None,
-        })
-    }
-
-    /// The 1994 header name, for messages.
-    fn name(self) -> &'static str {
-        use PlyScalar::*;
-        match self {
-            I8 => "char",
-            U8 => "uchar",
-            I16 => "short",
-            U16 => "ushort",
-            I32 => "int",
-            U32 => "uint",
-            F32 => "float",
-            F64 => "double",
-        }
-    }
-
-    fn size(self) -> usize {
-        use PlyScalar::*;
-        match self {
-            I8 | U8 => 1,
-            I16 | U16 => 2,
-            I32 | U32 | F32 => 4,
-            F64 => 8,
-        }
-    }
-
-    /// The range of an integer type (every one of which f64 holds exactly).
-    fn int_range(self) -> Option<(i64, i64)> {
-        use PlyScalar::*;
-        Some(match self {
-            I8 => (i8::MIN.into(), i8::MAX.into()),
-            U8 => (0, u8::MAX.into()),
-            I16 => (i16::MIN.into(), i16::MAX.into()),
-            U16 => (0, u16::MAX.into()),
-            I32 => (i32::MIN.into(), i32::MAX.into()),
-            U32 => (0, u32::MAX.into()),
-            F32 | F64 => return None,
-        })
+/// The 1994 header name of a PLY scalar type, for messages.
+fn ply_name(t: PlyScalar) -> &'static str {
+    use PlyScalar::*;
+    match t {
+        I8 => "char",
+        U8 => "uchar",
+        I16 => "short",
+        U16 => "ushort",
+        I32 => "int",
+        U32 => "uint",
+        F32 => "float",
+        F64 => "double",
     }
 }
 
@@ -700,7 +663,7 @@ fn parse_ply_header(bytes: &[u8]) -> Result<PlyHeader> {
             }
             ["property", rest @ ..] => {
                 let scalar = |name: &str| {
-                    PlyScalar::from_name(name)
+                    ply_type(name)
                         .ok_or_else(|| error(format!("unknown PLY type {}", quoted(name))))
                 };
                 let (kind, name) = match rest {
@@ -756,15 +719,6 @@ impl<'a> PlyData<'a> {
         (self.bytes.len() - self.pos) as u64
     }
 
-    fn take<const N: usize>(&mut self) -> std::result::Result<[u8; N], String> {
-        let bytes = self
-            .bytes
-            .get(self.pos..self.pos + N)
-            .ok_or("data ends early")?;
-        self.pos += N;
-        Ok(bytes.try_into().unwrap_or([0; N])) // always N bytes
-    }
-
     fn word(&mut self) -> std::result::Result<&'a str, String> {
         let rest = &self.bytes[self.pos..];
         let start = rest.iter().position(|b| !b.is_ascii_whitespace());
@@ -779,37 +733,22 @@ impl<'a> PlyData<'a> {
 
     /// One value of type `t`, as f64 (exact for every PLY type).
     fn value(&mut self, t: PlyScalar) -> std::result::Result<f64, String> {
-        use PlyScalar::*;
-        let big = match self.format {
+        let order = match self.format {
             PlyFormat::Ascii => return self.ascii_value(t),
-            PlyFormat::BinaryLittleEndian => false,
-            PlyFormat::BinaryBigEndian => true,
+            PlyFormat::BinaryLittleEndian => ByteOrder::Little,
+            PlyFormat::BinaryBigEndian => ByteOrder::Big,
         };
-        macro_rules! binary {
-            ($t:ty) => {{
-                let b = self.take()?;
-                (if big {
-                    <$t>::from_be_bytes(b)
-                } else {
-                    <$t>::from_le_bytes(b)
-                }) as f64
-            }};
-        }
-        Ok(match t {
-            I8 => binary!(i8),
-            U8 => binary!(u8),
-            I16 => binary!(i16),
-            U16 => binary!(u16),
-            I32 => binary!(i32),
-            U32 => binary!(u32),
-            F32 => binary!(f32),
-            F64 => binary!(f64),
-        })
+        let sample = self
+            .bytes
+            .get(self.pos..self.pos + t.size())
+            .ok_or("data ends early")?;
+        self.pos += t.size();
+        Ok(t.value(sample, order))
     }
 
     fn ascii_value(&mut self, t: PlyScalar) -> std::result::Result<f64, String> {
         let w = self.word()?;
-        let bad = || format!("malformed {} value {}", t.name(), quoted(w));
+        let bad = || format!("malformed {} value {}", ply_name(t), quoted(w));
         match t.int_range() {
             Some((lo, hi)) => match w.parse::<i64>() {
                 Ok(v) if (lo..=hi).contains(&v) => Ok(v as f64),
