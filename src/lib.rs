@@ -15,6 +15,8 @@ pub mod import;
 pub mod mechanics;
 pub mod mesh;
 pub mod model;
+#[cfg(feature = "gui")]
+pub mod render;
 pub mod structures;
 
 pub use error::{Error, Result};

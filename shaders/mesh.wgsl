@@ -1,0 +1,71 @@
+// Lit matte meshes: bones (ivory), cartilage (bluish), or cartilage coloured per vertex by a
+// scalar through the colormap. Headlight Lambert plus ambient: the light sits at the eye, so
+// whatever the camera sees is lit and no view has a dark side.
+//
+// Needs colormap.wgsl (prepended at load; see src/render/mod.rs `shader_source`).
+
+// Keep in sync with `Globals` in src/render/mod.rs.
+struct Globals {
+    view_proj: mat4x4<f32>,
+    // xyz: eye position (world mm).
+    eye: vec4<f32>,
+    // x, y: viewport size (px); z: ligament width (mm); w: force at the top of the colormap (N).
+    viewport: vec4<f32>,
+    // x: projection scale (proj[1][1], i.e. 1 / tan(fov_y / 2)).
+    projection: vec4<f32>,
+    // rgb: slack-ligament colour (linear).
+    slack_color: vec4<f32>,
+};
+
+// Keep in sync with `MeshUniform` in src/render/meshes.rs.
+struct MeshUniform {
+    // Rigid body transform of the mesh's body, from the MRI pose to this frame.
+    model: mat4x4<f32>,
+    // rgb: base colour (linear).
+    color: vec4<f32>,
+    // x: 1 to colour by the per-vertex scalar; y: 1 / scalar_max.
+    scalar: vec4<f32>,
+};
+
+@group(0) @binding(0) var<uniform> globals: Globals;
+@group(1) @binding(0) var<uniform> mesh: MeshUniform;
+
+struct VertexIn {
+    @location(0) position: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) scalar: f32,
+};
+
+struct VertexOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) world: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    @location(2) scalar: f32,
+};
+
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    let world = mesh.model * vec4<f32>(v.position, 1.0);
+    var out: VertexOut;
+    out.clip = globals.view_proj * world;
+    out.world = world.xyz;
+    // The model matrix is rigid, so it transforms normals as it does directions.
+    out.normal = (mesh.model * vec4<f32>(v.normal, 0.0)).xyz;
+    out.scalar = v.scalar;
+    return out;
+}
+
+const AMBIENT: f32 = 0.25;
+
+@fragment
+fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
+    let n = normalize(in.normal);
+    let l = normalize(globals.eye.xyz - in.world);
+    // Two-sided: a mesh seen from inside (clipped, or an open cartilage sheet) is lit too.
+    let lambert = abs(dot(n, l));
+    var base = mesh.color.rgb;
+    if mesh.scalar.x > 0.5 {
+        base = colormap_turbo_linear(in.scalar * mesh.scalar.y);
+    }
+    return vec4<f32>(base * (AMBIENT + (1.0 - AMBIENT) * lambert), 1.0);
+}

@@ -1,0 +1,119 @@
+//! The headless GPU device: adapter selection, honouring `WGPU_BACKEND` (e.g. `vulkan`,
+//! `gl`) and `WGPU_ADAPTER_NAME` (a case-insensitive part of the adapter's name, e.g.
+//! `llvmpipe`).
+
+use std::sync::{Arc, OnceLock};
+
+use crate::{Error, Result};
+
+/// Which adapter to take. `Default` reads the environment.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AdapterChoice {
+    pub backends: wgpu::Backends,
+    /// Case-insensitive part of the adapter name; `None` takes wgpu's default choice.
+    pub name_contains: Option<String>,
+}
+
+impl Default for AdapterChoice {
+    /// Every backend and any adapter, unless `WGPU_BACKEND` / `WGPU_ADAPTER_NAME` say
+    /// otherwise.
+    fn default() -> Self {
+        AdapterChoice {
+            backends: wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all()),
+            name_contains: std::env::var("WGPU_ADAPTER_NAME")
+                .ok()
+                .filter(|s| !s.is_empty()),
+        }
+    }
+}
+
+/// A wgpu device and queue with the adapter they came from.
+#[derive(Debug, Clone)]
+pub struct GpuDevice {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub adapter: wgpu::AdapterInfo,
+}
+
+impl GpuDevice {
+    /// A device chosen by the environment ([`AdapterChoice::default`]).
+    pub fn headless() -> Result<GpuDevice> {
+        GpuDevice::new(&AdapterChoice::default())
+    }
+
+    /// A device on the adapter `choice` names. Logs the adapter to stderr; no matching
+    /// adapter is a one-line error.
+    pub fn new(choice: &AdapterChoice) -> Result<GpuDevice> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends: choice.backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
+        let adapter = pollster::block_on(select_adapter(&instance, choice))?;
+        let info = adapter.get_info();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("kneesim render"),
+            required_features: wgpu::Features::empty(),
+            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+            ..Default::default()
+        }))
+        .map_err(|e| Error::invalid(format!("GPU adapter {:?}: {e}", info.name)))?;
+        eprintln!(
+            "kneesim render: adapter {:?} ({:?}, {:?})",
+            info.name, info.backend, info.device_type
+        );
+        Ok(GpuDevice {
+            device,
+            queue,
+            adapter: info,
+        })
+    }
+
+    /// One device per process for one-off renders ([`super::render_to_image`]), chosen by
+    /// the environment on first use.
+    pub fn shared() -> Result<Arc<GpuDevice>> {
+        static SHARED: OnceLock<std::result::Result<Arc<GpuDevice>, String>> = OnceLock::new();
+        SHARED
+            .get_or_init(|| {
+                GpuDevice::headless()
+                    .map(Arc::new)
+                    .map_err(|e| e.to_string())
+            })
+            .clone()
+            .map_err(Error::invalid)
+    }
+}
+
+async fn select_adapter(
+    instance: &wgpu::Instance,
+    choice: &AdapterChoice,
+) -> Result<wgpu::Adapter> {
+    let wanted = || {
+        format!(
+            "backends {:?}{}",
+            choice.backends,
+            choice
+                .name_contains
+                .as_ref()
+                .map(|n| format!(", name containing {n:?}"))
+                .unwrap_or_default()
+        )
+    };
+    match &choice.name_contains {
+        None => instance
+            .request_adapter(&wgpu::RequestAdapterOptions::default())
+            .await
+            .map_err(|e| Error::invalid(format!("no GPU adapter ({}): {e}", wanted()))),
+        Some(name) => {
+            let name = name.to_lowercase();
+            let adapters = instance.enumerate_adapters(choice.backends).await;
+            let seen: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+            adapters
+                .into_iter()
+                // enumerate_adapters lists Vulkan before GL: the first match is preferred.
+                .find(|a| a.get_info().name.to_lowercase().contains(&name))
+                .ok_or_else(|| {
+                    Error::invalid(format!("no GPU adapter ({}); found {seen:?}", wanted()))
+                })
+        }
+    }
+}

@@ -1,0 +1,252 @@
+//! Lit matte meshes (bones, cartilage, menisci), optionally coloured per vertex by a scalar
+//! through the colormap. Geometry is uploaded once; per frame only each mesh's small uniform
+//! (body transform) and, when given, its scalar buffer are rewritten in place.
+
+use bytemuck::{Pod, Zeroable};
+use wgpu::util::DeviceExt;
+
+use super::colormap::srgb8_to_linear;
+use super::scene::{BONE_SRGB, CARTILAGE_SRGB, FrameState, IDENTITY, Material, Scene, SceneMesh};
+use crate::{Error, Result};
+
+/// Keep in sync with `MeshUniform` in shaders/mesh.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct MeshUniform {
+    model: [[f32; 4]; 4],
+    color: [f32; 4],
+    /// x: 1 to colour by scalar; y: 1 / scalar_max.
+    scalar: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct MeshVertex {
+    position: [f32; 3],
+    normal: [f32; 3],
+}
+
+/// One mesh on the GPU.
+#[derive(Debug)]
+struct GpuMesh {
+    body: usize,
+    vertex_count: usize,
+    index_count: u32,
+    vertices: wgpu::Buffer,
+    scalars: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    uniform_buffer: wgpu::Buffer,
+    uniform: MeshUniform,
+    bind_group: wgpu::BindGroup,
+}
+
+/// The mesh pipeline and every mesh of the scene.
+#[derive(Debug)]
+pub(crate) struct MeshRenderer {
+    pipeline: wgpu::RenderPipeline,
+    /// One per scene mesh, `None` for a mesh without triangles.
+    meshes: Vec<Option<GpuMesh>>,
+}
+
+impl MeshRenderer {
+    pub(crate) fn new(
+        device: &wgpu::Device,
+        globals_layout: &wgpu::BindGroupLayout,
+        scene: &Scene,
+        sample_count: u32,
+    ) -> Result<MeshRenderer> {
+        let mesh_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("kneesim mesh"),
+            entries: &[super::uniform_entry(
+                wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+            )],
+        });
+        let pipeline = create_pipeline(device, globals_layout, &mesh_layout, sample_count);
+        let meshes = scene
+            .meshes
+            .iter()
+            .map(|mesh| upload(device, &mesh_layout, mesh))
+            .collect::<Result<_>>()?;
+        Ok(MeshRenderer { pipeline, meshes })
+    }
+
+    /// Write this frame's body transforms and scalars.
+    pub(crate) fn update(&mut self, queue: &wgpu::Queue, frame: &FrameState) -> Result<()> {
+        for (index, values) in &frame.scalars {
+            let Some(Some(mesh)) = self.meshes.get_mut(*index) else {
+                return Err(Error::invalid(format!(
+                    "frame scalars for mesh {index}: no such mesh with triangles"
+                )));
+            };
+            if values.len() != mesh.vertex_count {
+                return Err(Error::invalid(format!(
+                    "frame scalars for mesh {index}: {} values for {} vertices",
+                    values.len(),
+                    mesh.vertex_count
+                )));
+            }
+            queue.write_buffer(&mesh.scalars, 0, bytemuck::cast_slice(values));
+            mesh.uniform.scalar[0] = 1.0;
+        }
+        for mesh in self.meshes.iter_mut().flatten() {
+            mesh.uniform.model = frame.transform(mesh.body);
+            queue.write_buffer(&mesh.uniform_buffer, 0, bytemuck::bytes_of(&mesh.uniform));
+        }
+        Ok(())
+    }
+
+    pub(crate) fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
+        pass.set_pipeline(&self.pipeline);
+        for mesh in self.meshes.iter().flatten() {
+            pass.set_bind_group(1, &mesh.bind_group, &[]);
+            pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+            pass.set_vertex_buffer(1, mesh.scalars.slice(..));
+            pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+        }
+    }
+}
+
+fn upload(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    mesh: &SceneMesh,
+) -> Result<Option<GpuMesh>> {
+    let invalid = |what: String| Error::invalid(format!("scene mesh {:?}: {what}", mesh.name));
+    let n = mesh.vertices.len();
+    if mesh.normals.len() != n {
+        return Err(invalid(format!(
+            "{} normals for {n} vertices",
+            mesh.normals.len()
+        )));
+    }
+    if let Some(t) = mesh.triangles.iter().flatten().find(|&&v| v as usize >= n) {
+        return Err(invalid(format!("triangle vertex {t} out of {n}")));
+    }
+    if mesh.triangles.is_empty() {
+        return Ok(None);
+    }
+    let (color, scalar_params, scalars) = match &mesh.material {
+        Material::Bone => (BONE_SRGB, [0.0; 4], vec![0.0; n]),
+        Material::Cartilage { scalar, scalar_max } => {
+            let inverse_max = 1.0 / scalar_max.max(f32::MIN_POSITIVE);
+            match scalar {
+                Some(values) if values.len() != n => {
+                    return Err(invalid(format!(
+                        "{} scalars for {n} vertices",
+                        values.len()
+                    )));
+                }
+                Some(values) => (CARTILAGE_SRGB, [1.0, inverse_max, 0.0, 0.0], values.clone()),
+                None => (CARTILAGE_SRGB, [0.0, inverse_max, 0.0, 0.0], vec![0.0; n]),
+            }
+        }
+    };
+    let [r, g, b] = srgb8_to_linear(color);
+    let uniform = MeshUniform {
+        model: IDENTITY,
+        color: [r, g, b, 1.0],
+        scalar: scalar_params,
+    };
+    let vertices: Vec<MeshVertex> = mesh
+        .vertices
+        .iter()
+        .zip(&mesh.normals)
+        .map(|(&position, &normal)| MeshVertex { position, normal })
+        .collect();
+    let buffer = |label, contents: &[u8], usage| {
+        device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents,
+            usage,
+        })
+    };
+    let uniform_buffer = buffer(
+        "kneesim mesh uniform",
+        bytemuck::bytes_of(&uniform),
+        wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+    );
+    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("kneesim mesh"),
+        layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: uniform_buffer.as_entire_binding(),
+        }],
+    });
+    Ok(Some(GpuMesh {
+        body: mesh.body,
+        vertex_count: n,
+        index_count: (mesh.triangles.len() * 3) as u32,
+        vertices: buffer(
+            "kneesim mesh vertices",
+            bytemuck::cast_slice(&vertices),
+            wgpu::BufferUsages::VERTEX,
+        ),
+        scalars: buffer(
+            "kneesim mesh scalars",
+            bytemuck::cast_slice(&scalars),
+            wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+        ),
+        indices: buffer(
+            "kneesim mesh indices",
+            bytemuck::cast_slice(&mesh.triangles),
+            wgpu::BufferUsages::INDEX,
+        ),
+        uniform_buffer,
+        uniform,
+        bind_group,
+    }))
+}
+
+fn create_pipeline(
+    device: &wgpu::Device,
+    globals_layout: &wgpu::BindGroupLayout,
+    mesh_layout: &wgpu::BindGroupLayout,
+    sample_count: u32,
+) -> wgpu::RenderPipeline {
+    let module = super::shader_module(device, "mesh.wgsl");
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("kneesim mesh"),
+        bind_group_layouts: &[Some(globals_layout), Some(mesh_layout)],
+        immediate_size: 0,
+    });
+    let vertex_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
+    let scalar_attributes = wgpu::vertex_attr_array![2 => Float32];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("kneesim mesh"),
+        layout: Some(&layout),
+        vertex: wgpu::VertexState {
+            module: &module,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers: &[
+                Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<MeshVertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &vertex_attributes,
+                }),
+                Some(wgpu::VertexBufferLayout {
+                    array_stride: 4,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &scalar_attributes,
+                }),
+            ],
+        },
+        // No culling: the lighting is two-sided and clipped meshes show their inside.
+        primitive: wgpu::PrimitiveState::default(),
+        depth_stencil: Some(super::depth_state()),
+        multisample: wgpu::MultisampleState {
+            count: sample_count,
+            ..Default::default()
+        },
+        fragment: Some(wgpu::FragmentState {
+            module: &module,
+            entry_point: Some("fs_main"),
+            compilation_options: Default::default(),
+            targets: &[Some(super::readback::COLOR_FORMAT.into())],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}

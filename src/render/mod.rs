@@ -1,0 +1,288 @@
+//! The renderer: a [`Scene`] (static meshes, uploaded once) and a [`FrameState`] per frame
+//! (body poses, ligament tensions, per-vertex scalars) become an image, headless on any
+//! wgpu adapter — the CPU rasteriser (Mesa lavapipe/llvmpipe) included.
+//!
+//! It depends on the core only through [`Scene`] and never calls the solver.
+//!
+//! ```no_run
+//! # fn main() -> kneesim::Result<()> {
+//! use kneesim::render::{Camera, FrameState, GpuDevice, Renderer, Scene, View};
+//! let scene = Scene::default();
+//! let device = GpuDevice::headless()?;
+//! let mut renderer = Renderer::new(&device, &scene)?;
+//! let image = renderer.render(&FrameState::default(), &Camera::framing(View::Lateral, &scene), 320, 240)?;
+//! image.save("knee.png").unwrap();
+//! # Ok(()) }
+//! ```
+
+pub mod camera;
+pub mod colormap;
+pub mod device;
+mod lines;
+mod meshes;
+pub mod readback;
+pub mod scene;
+
+use bytemuck::{Pod, Zeroable};
+use image::RgbaImage;
+
+pub use camera::{Camera, OrbitCamera, View};
+pub use colormap::Colormap;
+pub use device::{AdapterChoice, GpuDevice};
+pub use scene::{Bounds, FrameState, LigamentLine, Material, Scene, SceneMesh};
+
+use crate::{Error, Result};
+use colormap::srgb8_to_linear;
+use lines::LineRenderer;
+use meshes::MeshRenderer;
+use readback::Target;
+
+const COLORMAP_WGSL: &str = include_str!("../../shaders/colormap.wgsl");
+const MESH_WGSL: &str = include_str!("../../shaders/mesh.wgsl");
+const LINES_WGSL: &str = include_str!("../../shaders/lines.wgsl");
+
+/// Every file in `shaders/`.
+pub const SHADER_FILES: [&str; 3] = ["colormap.wgsl", "mesh.wgsl", "lines.wgsl"];
+
+/// The complete WGSL of a file in `shaders/`, with the files it needs prepended
+/// (`colormap.wgsl` before `mesh.wgsl` and `lines.wgsl`); `None` for an unknown file.
+pub fn shader_source(file: &str) -> Option<String> {
+    match file {
+        "colormap.wgsl" => Some(COLORMAP_WGSL.to_string()),
+        "mesh.wgsl" => Some(format!("{COLORMAP_WGSL}\n{MESH_WGSL}")),
+        "lines.wgsl" => Some(format!("{COLORMAP_WGSL}\n{LINES_WGSL}")),
+        _ => None,
+    }
+}
+
+fn shader_module(device: &wgpu::Device, file: &str) -> wgpu::ShaderModule {
+    let source = shader_source(file).unwrap_or_else(|| panic!("no shader {file}"));
+    device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(file),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    })
+}
+
+/// Per-frame values every pipeline reads. Keep in sync with `Globals` in shaders/*.wgsl.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct Globals {
+    view_proj: [[f32; 4]; 4],
+    eye: [f32; 4],
+    /// Viewport width, height (px); ligament width (mm); force at the top of the colormap (N).
+    viewport: [f32; 4],
+    /// x: proj\[1\]\[1\].
+    projection: [f32; 4],
+    slack_color: [f32; 4],
+}
+
+fn uniform_entry(visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding: 0,
+        visibility,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+fn depth_state() -> wgpu::DepthStencilState {
+    wgpu::DepthStencilState {
+        format: readback::DEPTH_FORMAT,
+        depth_write_enabled: Some(true),
+        depth_compare: Some(wgpu::CompareFunction::Less),
+        stencil: Default::default(),
+        bias: Default::default(),
+    }
+}
+
+/// How the renderer draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RenderOptions {
+    /// Samples per pixel: 1 (no MSAA; golden tests) or 4.
+    pub msaa_samples: u32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions { msaa_samples: 1 }
+    }
+}
+
+/// Long-lived GPU state for one scene: pipelines, uploaded meshes, a reusable target.
+/// Render many frames with [`Renderer::render`].
+#[derive(Debug)]
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    adapter: wgpu::AdapterInfo,
+    sample_count: u32,
+    globals: wgpu::Buffer,
+    globals_bind_group: wgpu::BindGroup,
+    meshes: MeshRenderer,
+    lines: LineRenderer,
+    target: Option<Target>,
+    background: wgpu::Color,
+    max_force_n: f32,
+    ligament_width_mm: f32,
+}
+
+impl Renderer {
+    /// Upload `scene` and build the pipelines (no MSAA).
+    pub fn new(gpu: &GpuDevice, scene: &Scene) -> Result<Renderer> {
+        Renderer::with_options(gpu, scene, &RenderOptions::default())
+    }
+
+    pub fn with_options(
+        gpu: &GpuDevice,
+        scene: &Scene,
+        options: &RenderOptions,
+    ) -> Result<Renderer> {
+        let sample_count = match options.msaa_samples {
+            0 | 1 => 1,
+            4 => 4,
+            n => {
+                return Err(Error::invalid(format!("MSAA with {n} samples: use 1 or 4")));
+            }
+        };
+        if !(scene.max_force_n > 0.0) {
+            return Err(Error::invalid(format!(
+                "scene max_force_n must be positive, got {}",
+                scene.max_force_n
+            )));
+        }
+        let device = &gpu.device;
+        let globals_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("kneesim globals"),
+            entries: &[uniform_entry(
+                wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+            )],
+        });
+        let globals = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("kneesim globals"),
+            size: std::mem::size_of::<Globals>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let globals_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("kneesim globals"),
+            layout: &globals_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: globals.as_entire_binding(),
+            }],
+        });
+        let meshes = MeshRenderer::new(device, &globals_layout, scene, sample_count)?;
+        let lines = LineRenderer::new(device, &globals_layout, sample_count);
+        let [r, g, b] = srgb8_to_linear(scene.background).map(f64::from);
+        Ok(Renderer {
+            device: gpu.device.clone(),
+            queue: gpu.queue.clone(),
+            adapter: gpu.adapter.clone(),
+            sample_count,
+            globals,
+            globals_bind_group,
+            meshes,
+            lines,
+            target: None,
+            background: wgpu::Color { r, g, b, a: 1.0 },
+            max_force_n: scene.max_force_n,
+            ligament_width_mm: scene.ligament_width_mm,
+        })
+    }
+
+    /// The adapter this renderer draws with.
+    pub fn adapter(&self) -> &wgpu::AdapterInfo {
+        &self.adapter
+    }
+
+    /// Write a frame's poses, ligaments and scalars into the GPU buffers (no reallocation
+    /// unless a frame has more ligament segments than any before).
+    pub fn update(&mut self, frame: &FrameState) -> Result<()> {
+        self.meshes.update(&self.queue, frame)?;
+        self.lines
+            .update(&self.device, &self.queue, &frame.ligaments);
+        Ok(())
+    }
+
+    /// Draw the last [`Renderer::update`]d frame seen by `camera` and read it back.
+    pub fn draw(&mut self, camera: &Camera, width: u32, height: u32) -> Result<RgbaImage> {
+        readback::check_size(width, height)?;
+        if self
+            .target
+            .as_ref()
+            .is_none_or(|t| (t.width, t.height) != (width, height))
+        {
+            self.target = Some(Target::new(&self.device, width, height, self.sample_count)?);
+        }
+        let Some(target) = &self.target else {
+            unreachable!("target created above")
+        };
+        let aspect = width as f32 / height as f32;
+        let [sr, sg, sb] = srgb8_to_linear(scene::SLACK_SRGB);
+        let globals = Globals {
+            view_proj: camera.view_proj(aspect),
+            eye: [camera.eye[0], camera.eye[1], camera.eye[2], 1.0],
+            viewport: [
+                width as f32,
+                height as f32,
+                self.ligament_width_mm,
+                self.max_force_n,
+            ],
+            projection: [camera.projection_scale(aspect), 0.0, 0.0, 0.0],
+            slack_color: [sr, sg, sb, 1.0],
+        };
+        self.queue
+            .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("kneesim frame"),
+            });
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("kneesim frame"),
+                color_attachments: &[Some(target.color_attachment(self.background))],
+                depth_stencil_attachment: Some(target.depth_attachment()),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_bind_group(0, &self.globals_bind_group, &[]);
+            self.meshes.draw(&mut pass);
+            self.lines.draw(&mut pass);
+        }
+        target.copy_to_readback(&mut encoder);
+        self.queue.submit([encoder.finish()]);
+        target.read_image(&self.device)
+    }
+
+    /// Update to `frame` and draw it: the loop body of a PNG sequence or a movie.
+    pub fn render(
+        &mut self,
+        frame: &FrameState,
+        camera: &Camera,
+        width: u32,
+        height: u32,
+    ) -> Result<RgbaImage> {
+        self.update(frame)?;
+        self.draw(camera, width, height)
+    }
+}
+
+/// Render one frame of `scene` on the process's shared device ([`GpuDevice::shared`]).
+/// For many frames, keep a [`Renderer`] instead: this uploads the scene every call.
+pub fn render_to_image(
+    scene: &Scene,
+    frame: &FrameState,
+    camera: &Camera,
+    width: u32,
+    height: u32,
+) -> Result<RgbaImage> {
+    readback::check_size(width, height)?;
+    let gpu = GpuDevice::shared()?;
+    Renderer::new(&gpu, scene)?.render(frame, camera, width, height)
+}

@@ -1,0 +1,212 @@
+//! Render targets and readback: every image (window screenshot, PNG sequence, golden test)
+//! comes out through [`Target::read_image`].
+
+use image::RgbaImage;
+
+use crate::{Error, Result};
+
+/// Colour format of every target: sRGB, so shaders write linear light and images are
+/// display-ready.
+pub const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+/// Depth format of every target.
+pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// Largest accepted image side, the limit every wgpu device guarantees for 2D textures.
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
+/// Check an image size before any GPU work.
+pub fn check_size(width: u32, height: u32) -> Result<()> {
+    if width == 0 || height == 0 || width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(Error::invalid(format!(
+            "image size {width}×{height} is out of range: width and height must be 1 to {MAX_IMAGE_SIDE} pixels"
+        )));
+    }
+    Ok(())
+}
+
+/// Bytes per row of a texture-to-buffer copy: wgpu wants a multiple of 256.
+pub fn padded_bytes_per_row(width: u32) -> u32 {
+    let unpadded = width * 4;
+    unpadded.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+}
+
+/// An offscreen colour + depth target of one size, with its readback buffer.
+#[derive(Debug)]
+pub struct Target {
+    pub width: u32,
+    pub height: u32,
+    pub sample_count: u32,
+    color: wgpu::Texture,
+    /// Multisampled colour, resolved into `color`; `None` without MSAA.
+    msaa: Option<wgpu::TextureView>,
+    color_view: wgpu::TextureView,
+    depth_view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+}
+
+impl Target {
+    pub fn new(
+        device: &wgpu::Device,
+        width: u32,
+        height: u32,
+        sample_count: u32,
+    ) -> Result<Target> {
+        check_size(width, height)?;
+        let size = wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        };
+        let texture = |label, format, samples, usage| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(label),
+                size,
+                mip_level_count: 1,
+                sample_count: samples,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let color = texture(
+            "kneesim color",
+            COLOR_FORMAT,
+            1,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        );
+        let msaa = (sample_count > 1).then(|| {
+            texture(
+                "kneesim color msaa",
+                COLOR_FORMAT,
+                sample_count,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            )
+            .create_view(&Default::default())
+        });
+        let depth = texture(
+            "kneesim depth",
+            DEPTH_FORMAT,
+            sample_count,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
+        );
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("kneesim readback"),
+            size: u64::from(padded_bytes_per_row(width)) * u64::from(height),
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        Ok(Target {
+            width,
+            height,
+            sample_count,
+            color_view: color.create_view(&Default::default()),
+            depth_view: depth.create_view(&Default::default()),
+            color,
+            msaa,
+            readback,
+        })
+    }
+
+    /// The colour attachment clearing to `clear` (linear), resolving MSAA if any.
+    pub fn color_attachment(&self, clear: wgpu::Color) -> wgpu::RenderPassColorAttachment<'_> {
+        let (view, resolve_target) = match &self.msaa {
+            Some(msaa) => (msaa, Some(&self.color_view)),
+            None => (&self.color_view, None),
+        };
+        wgpu::RenderPassColorAttachment {
+            view,
+            depth_slice: None,
+            resolve_target,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(clear),
+                store: wgpu::StoreOp::Store,
+            },
+        }
+    }
+
+    /// The depth attachment, cleared to the far plane.
+    pub fn depth_attachment(&self) -> wgpu::RenderPassDepthStencilAttachment<'_> {
+        wgpu::RenderPassDepthStencilAttachment {
+            view: &self.depth_view,
+            depth_ops: Some(wgpu::Operations {
+                load: wgpu::LoadOp::Clear(1.0),
+                store: wgpu::StoreOp::Discard,
+            }),
+            stencil_ops: None,
+        }
+    }
+
+    /// Record the copy of the colour texture into the readback buffer.
+    pub fn copy_to_readback(&self, encoder: &mut wgpu::CommandEncoder) {
+        encoder.copy_texture_to_buffer(
+            self.color.as_image_copy(),
+            wgpu::TexelCopyBufferInfo {
+                buffer: &self.readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(padded_bytes_per_row(self.width)),
+                    rows_per_image: Some(self.height),
+                },
+            },
+            wgpu::Extent3d {
+                width: self.width,
+                height: self.height,
+                depth_or_array_layers: 1,
+            },
+        );
+    }
+
+    /// Wait for the submitted copy and return the image, dropping each row's padding.
+    pub fn read_image(&self, device: &wgpu::Device) -> Result<RgbaImage> {
+        let slice = self.readback.slice(..);
+        let (sender, receiver) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |result| {
+            // The receiver outlives the poll below; a send error cannot happen.
+            let _ = sender.send(result);
+        });
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::invalid(format!("GPU readback: {e}")))?;
+        receiver
+            .recv()
+            .map_err(|e| Error::invalid(format!("GPU readback: {e}")))?
+            .map_err(|e| Error::invalid(format!("GPU readback: {e}")))?;
+        let padded = padded_bytes_per_row(self.width) as usize;
+        let row = self.width as usize * 4;
+        let mut pixels = Vec::with_capacity(row * self.height as usize);
+        {
+            let mapped = slice
+                .get_mapped_range()
+                .map_err(|e| Error::invalid(format!("GPU readback: {e}")))?;
+            for chunk in mapped.chunks(padded).take(self.height as usize) {
+                pixels.extend_from_slice(&chunk[..row]);
+            }
+        }
+        self.readback.unmap();
+        RgbaImage::from_raw(self.width, self.height, pixels)
+            .ok_or_else(|| Error::invalid("GPU readback: wrong buffer size"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_are_padded_to_256_bytes() {
+        assert_eq!(padded_bytes_per_row(1), 256);
+        assert_eq!(padded_bytes_per_row(64), 256);
+        assert_eq!(padded_bytes_per_row(65), 512);
+        assert_eq!(padded_bytes_per_row(320), 1280);
+    }
+
+    #[test]
+    fn sizes_out_of_range_are_rejected() {
+        assert!(check_size(320, 240).is_ok());
+        assert!(check_size(8192, 1).is_ok());
+        for (w, h) in [(0, 240), (320, 0), (8193, 10), (10, 9000)] {
+            let e = check_size(w, h).unwrap_err().to_string();
+            assert!(e.contains("out of range"), "{e}");
+        }
+    }
+}

@@ -1,0 +1,298 @@
+//! The one value between simulation and rendering: static meshes (uploaded once) in
+//! [`Scene`], and what changes from frame to frame (body poses, ligament segments and
+//! tensions, per-vertex scalars) in [`FrameState`].
+//!
+//! Plain data: the renderer never sees a [`KneeModel`] or calls the solver.
+
+use nalgebra::{Isometry3, Matrix4};
+
+use crate::model::{Body, KneeModel, Side};
+use crate::structures::Structure;
+
+/// A 4×4 rigid transform, column-major (as WGSL's `mat4x4<f32>`).
+pub type Transform = [[f32; 4]; 4];
+
+/// The identity transform: the MRI pose.
+pub const IDENTITY: Transform = [
+    [1.0, 0.0, 0.0, 0.0],
+    [0.0, 1.0, 0.0, 0.0],
+    [0.0, 0.0, 1.0, 0.0],
+    [0.0, 0.0, 0.0, 1.0],
+];
+
+/// Rigid bodies of the knee, as indices into [`FrameState::body_transforms`].
+pub mod bodies {
+    /// Femur and femoral cartilage.
+    pub const FEMUR: usize = 0;
+    /// Tibia, fibula (one rigid body, paper §2.1), tibial cartilage and menisci.
+    pub const TIBIA: usize = 1;
+    /// Patella and patellar cartilage.
+    pub const PATELLA: usize = 2;
+}
+
+/// How a mesh looks.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Material {
+    /// Matte ivory.
+    Bone,
+    /// Bluish, or, with `scalar` (one value per vertex), coloured through the colormap from
+    /// 0 to `scalar_max` (e.g. penetration in mm).
+    Cartilage {
+        scalar: Option<Vec<f32>>,
+        scalar_max: f32,
+    },
+}
+
+/// One static mesh, in world millimetres at the MRI pose, moving with body `body`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneMesh {
+    pub name: String,
+    pub vertices: Vec<[f32; 3]>,
+    /// Unit vertex normals, one per vertex.
+    pub normals: Vec<[f32; 3]>,
+    pub triangles: Vec<[u32; 3]>,
+    pub material: Material,
+    pub body: usize,
+}
+
+/// One straight ligament segment in world mm, with its tension.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LigamentLine {
+    pub from: [f32; 3],
+    pub to: [f32; 3],
+    /// Tension in N; ≤ 0 is slack (drawn neutral grey).
+    pub force_n: f32,
+    /// A hidden ligament (toggled off in the viewer) draws nothing.
+    pub visible: bool,
+}
+
+/// Axis-aligned bounds in world mm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    pub min: [f32; 3],
+    pub max: [f32; 3],
+}
+
+impl Bounds {
+    /// The smallest box holding every point, or `None` for no points.
+    pub fn of_points<'a>(points: impl IntoIterator<Item = &'a [f32; 3]>) -> Option<Bounds> {
+        let mut points = points.into_iter();
+        let first = *points.next()?;
+        Some(points.fold(
+            Bounds {
+                min: first,
+                max: first,
+            },
+            |b, p| Bounds {
+                min: [0, 1, 2].map(|i| b.min[i].min(p[i])),
+                max: [0, 1, 2].map(|i| b.max[i].max(p[i])),
+            },
+        ))
+    }
+
+    pub fn center(&self) -> [f32; 3] {
+        [0, 1, 2].map(|i| 0.5 * (self.min[i] + self.max[i]))
+    }
+
+    /// Radius of the bounding sphere around [`Bounds::center`].
+    pub fn radius(&self) -> f32 {
+        let d = [0, 1, 2].map(|i| self.max[i] - self.min[i]);
+        0.5 * (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    }
+}
+
+/// Everything that is uploaded once, plus the fixed look of the scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    pub meshes: Vec<SceneMesh>,
+    /// Tension at the top of the ligament colour scale (N): fixed for a whole sequence so
+    /// colours compare between frames.
+    pub max_force_n: f32,
+    /// Drawn ligament width (mm).
+    pub ligament_width_mm: f32,
+    /// Background, 8-bit sRGB.
+    pub background: [u8; 3],
+    /// Unit vector towards the lateral side in world coordinates (the lateral/medial camera
+    /// presets look along it).
+    pub lateral: [f32; 3],
+}
+
+/// Ivory bone colour, 8-bit sRGB.
+pub const BONE_SRGB: [u8; 3] = [232, 222, 196];
+/// Bluish cartilage colour, 8-bit sRGB.
+pub const CARTILAGE_SRGB: [u8; 3] = [110, 150, 215];
+/// Slack ligament colour, 8-bit sRGB: neutral grey.
+pub const SLACK_SRGB: [u8; 3] = [140, 140, 140];
+/// Default background, 8-bit sRGB: dark slate, distinct from every material.
+pub const BACKGROUND_SRGB: [u8; 3] = [28, 32, 40];
+
+impl Default for Scene {
+    fn default() -> Self {
+        Scene {
+            meshes: Vec::new(),
+            max_force_n: 500.0,
+            ligament_width_mm: 3.0,
+            background: BACKGROUND_SRGB,
+            // Patient LPS world: +x is the patient's left, lateral for a left knee.
+            lateral: [-1.0, 0.0, 0.0],
+        }
+    }
+}
+
+impl Scene {
+    /// The scene of a knee model at its MRI pose: every structure's mesh, bones ivory,
+    /// cartilage and menisci bluish, each on its rigid body ([`bodies`]).
+    pub fn from_model(model: &KneeModel) -> Scene {
+        let meshes = model
+            .meshes
+            .iter()
+            .map(|(&structure, mesh)| SceneMesh {
+                name: structure.name().to_string(),
+                vertices: mesh
+                    .vertices
+                    .iter()
+                    .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+                    .collect(),
+                normals: mesh
+                    .vertex_normals()
+                    .iter()
+                    .map(|n| [n.x as f32, n.y as f32, n.z as f32])
+                    .collect(),
+                triangles: mesh.triangles.clone(),
+                material: if structure.is_thin() {
+                    Material::Cartilage {
+                        scalar: None,
+                        scalar_max: 1.0,
+                    }
+                } else {
+                    Material::Bone
+                },
+                body: body_of(structure),
+            })
+            .collect();
+        Scene {
+            meshes,
+            lateral: match model.file.side {
+                Side::Right => [-1.0, 0.0, 0.0],
+                Side::Left => [1.0, 0.0, 0.0],
+            },
+            ..Scene::default()
+        }
+    }
+
+    /// Bounds of all meshes at the MRI pose, `None` for a scene without vertices.
+    pub fn bounds(&self) -> Option<Bounds> {
+        Bounds::of_points(self.meshes.iter().flat_map(|m| &m.vertices))
+    }
+
+    /// Index of the mesh called `name`.
+    pub fn mesh_index(&self, name: &str) -> Option<usize> {
+        self.meshes.iter().position(|m| m.name == name)
+    }
+
+    /// Number of rigid bodies the meshes refer to.
+    pub fn body_count(&self) -> usize {
+        self.meshes.iter().map(|m| m.body + 1).max().unwrap_or(0)
+    }
+}
+
+/// The rigid body a structure moves with.
+pub fn body_of(structure: Structure) -> usize {
+    match structure {
+        Structure::Femur | Structure::FemoralCartilage => bodies::FEMUR,
+        Structure::Patella | Structure::PatellarCartilage => bodies::PATELLA,
+        Structure::Tibia
+        | Structure::Fibula
+        | Structure::MedialTibialCartilage
+        | Structure::LateralTibialCartilage
+        | Structure::MedialMeniscus
+        | Structure::LateralMeniscus => bodies::TIBIA,
+    }
+}
+
+/// What changes from one frame to the next.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrameState {
+    /// Pose of each body relative to the MRI pose; a body without an entry stays at the MRI
+    /// pose.
+    pub body_transforms: Vec<Transform>,
+    pub ligaments: Vec<LigamentLine>,
+    /// Per-vertex scalars replacing a cartilage mesh's (mesh index, one value per vertex),
+    /// e.g. this frame's penetration.
+    pub scalars: Vec<(usize, Vec<f32>)>,
+}
+
+impl FrameState {
+    /// Every body at its MRI pose, the model's ligaments drawn straight between their
+    /// attachments with no tension known (slack grey).
+    pub fn mri_pose(model: &KneeModel) -> FrameState {
+        let ligaments = model
+            .file
+            .ligaments
+            .iter()
+            .flat_map(|ligament| ligament.path.windows(2))
+            .map(|pair| LigamentLine {
+                from: pair[0].position_mm.map(|c| c as f32),
+                to: pair[1].position_mm.map(|c| c as f32),
+                force_n: 0.0,
+                visible: true,
+            })
+            .collect();
+        FrameState {
+            body_transforms: Vec::new(),
+            ligaments,
+            scalars: Vec::new(),
+        }
+    }
+
+    /// Body transforms from isometries (world mm), in [`bodies`] order.
+    pub fn with_isometries(mut self, poses: &[Isometry3<f64>]) -> FrameState {
+        self.body_transforms = poses.iter().map(isometry_to_transform).collect();
+        self
+    }
+
+    /// Transform of body `body` (identity when not given).
+    pub fn transform(&self, body: usize) -> Transform {
+        self.body_transforms.get(body).copied().unwrap_or(IDENTITY)
+    }
+}
+
+/// A rigid transform as a column-major f32 matrix.
+pub fn isometry_to_transform(pose: &Isometry3<f64>) -> Transform {
+    let m: Matrix4<f32> = pose.to_homogeneous().cast();
+    m.into()
+}
+
+/// The body a ligament attachment moves with, as a [`bodies`] index.
+pub fn body_of_attachment(body: Body) -> usize {
+    match body {
+        Body::Femur => bodies::FEMUR,
+        Body::Tibia | Body::Fibula => bodies::TIBIA,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    #[test]
+    fn isometry_becomes_column_major_matrix() {
+        let pose = Isometry3::from_parts(
+            Translation3::new(1.0, 2.0, 3.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+        );
+        let m = isometry_to_transform(&pose);
+        // Translation in the last column; x maps to y.
+        assert_eq!(m[3][..3], [1.0, 2.0, 3.0]);
+        assert!((m[0][1] - 1.0).abs() < 1e-6 && m[0][0].abs() < 1e-6);
+    }
+
+    #[test]
+    fn bounds_center_and_radius() {
+        let b = Bounds::of_points(&[[0.0, 0.0, 0.0], [2.0, 4.0, 4.0]]).unwrap();
+        assert_eq!(b.center(), [1.0, 2.0, 2.0]);
+        assert_eq!(b.radius(), 3.0);
+        assert!(Bounds::of_points(&[]).is_none());
+    }
+}
