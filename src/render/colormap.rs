@@ -30,12 +30,19 @@ impl Colormap {
 /// Turbo, 6th-order polynomial fit by R. Du (2019), as in `colormap_turbo_srgb` of
 /// `shaders/colormap.wgsl`. Keep in sync.
 fn turbo_srgb(t: f32) -> [f32; 3] {
-    const RED4: [f32; 4] = [0.135_721_38, 4.615_392_6, -42.660_324, 132.131_08];
-    const GREEN4: [f32; 4] = [0.091_402_61, 2.194_188_4, 4.842_966_6, -14.185_033];
-    const BLUE4: [f32; 4] = [0.106_673_3, 12.641_946, -60.582_047, 110.362_77];
-    const RED2: [f32; 2] = [-152.942_4, 59.286_38];
-    const GREEN2: [f32; 2] = [4.277_298_7, 2.829_566];
-    const BLUE2: [f32; 2] = [-89.903_11, 27.348_25];
+    // The literals of shaders/colormap.wgsl, digit for digit, so the two are easy to compare.
+    #[allow(clippy::excessive_precision)]
+    const RED4: [f32; 4] = [0.13572138, 4.61539260, -42.66032258, 132.13108234];
+    #[allow(clippy::excessive_precision)]
+    const GREEN4: [f32; 4] = [0.09140261, 2.19418839, 4.84296658, -14.18503333];
+    #[allow(clippy::excessive_precision)]
+    const BLUE4: [f32; 4] = [0.10667330, 12.64194608, -60.58204836, 110.36276771];
+    #[allow(clippy::excessive_precision)]
+    const RED2: [f32; 2] = [-152.94239396, 59.28637943];
+    #[allow(clippy::excessive_precision)]
+    const GREEN2: [f32; 2] = [4.27729857, 2.82956604];
+    #[allow(clippy::excessive_precision)]
+    const BLUE2: [f32; 2] = [-89.90310912, 27.34824973];
     let x = t.clamp(0.0, 1.0);
     let v4 = [1.0, x, x * x, x * x * x];
     let v2 = [v4[2] * v4[2], v4[3] * v4[2]];

@@ -148,7 +148,7 @@ impl Renderer {
                 return Err(Error::invalid(format!("MSAA with {n} samples: use 1 or 4")));
             }
         };
-        if !(scene.max_force_n > 0.0) {
+        if scene.max_force_n.is_nan() || scene.max_force_n <= 0.0 {
             return Err(Error::invalid(format!(
                 "scene max_force_n must be positive, got {}",
                 scene.max_force_n
