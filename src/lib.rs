@@ -18,6 +18,8 @@ pub mod mechanics;
 pub mod mesh;
 pub mod model;
 pub mod output;
+#[cfg(feature = "gui")]
+pub mod render;
 pub mod structures;
 
 pub use error::{Error, Result};
