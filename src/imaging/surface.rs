@@ -175,39 +175,50 @@ fn gaussian_kernel(sigma: f64) -> Vec<f32> {
 /// Samples beyond the grid count as zero, as the padding around a mask is empty.
 pub fn gaussian_blur(grid: &mut ScalarGrid, sigma: [f64; 3]) {
     let dims = grid.dims;
-    let strides = [1, dims[0], dims[0] * dims[1]];
-    let mut line = Vec::new();
-    for axis in 0..3 {
-        if sigma[axis] <= 0.0 || dims[axis] < 2 {
-            continue;
+    for (axis, &s) in sigma.iter().enumerate() {
+        if s > 0.0 && dims[axis] >= 2 {
+            blur_axis(&mut grid.data, dims, axis, &gaussian_kernel(s));
         }
-        let kernel = gaussian_kernel(sigma[axis]);
-        let r = (kernel.len() / 2) as isize;
-        let n = dims[axis];
-        let (a1, a2) = match axis {
-            0 => (1, 2),
-            1 => (0, 2),
-            _ => (0, 1),
-        };
-        for u in 0..dims[a1] {
-            for v in 0..dims[a2] {
-                let base = u * strides[a1] + v * strides[a2];
-                line.clear();
-                line.extend((0..n).map(|t| grid.data[base + t * strides[axis]]));
-                if line.iter().all(|&x| x == 0.0) {
-                    continue;
-                }
-                for t in 0..n as isize {
-                    let lo = (t - r).max(0);
-                    let hi = (t + r).min(n as isize - 1);
-                    let mut acc = 0f32;
-                    for s in lo..=hi {
-                        acc += kernel[(s - t + r) as usize] * line[s as usize];
-                    }
-                    grid.data[base + t as usize * strides[axis]] = acc;
+    }
+}
+
+/// Convolve along one axis. The data is viewed as `outer` blocks of `n` rows of `inner`
+/// contiguous samples (row `t` of a block is the slice at coordinate `t` along `axis`), so
+/// the kernel is applied to whole contiguous rows at a time: cache-friendly and vectorised
+/// for every axis, not only the fastest one.
+fn blur_axis(data: &mut [f32], dims: [usize; 3], axis: usize, kernel: &[f32]) {
+    use rayon::prelude::*;
+    let (inner, n) = match axis {
+        0 => (1, dims[0]),
+        1 => (dims[0], dims[1]),
+        _ => (dims[0] * dims[1], dims[2]),
+    };
+    let r = kernel.len() / 2;
+    let convolve_block = |block: &mut [f32], out: &mut Vec<f32>| {
+        out.clear();
+        out.resize(inner * n, 0.0);
+        for t in 0..n {
+            let dst = &mut out[t * inner..(t + 1) * inner];
+            for s in t.saturating_sub(r)..=(t + r).min(n - 1) {
+                let w = kernel[s + r - t];
+                let src = &block[s * inner..(s + 1) * inner];
+                for (d, x) in dst.iter_mut().zip(src) {
+                    *d += w * x;
                 }
             }
         }
+        block.copy_from_slice(out);
+    };
+    if axis == 2 {
+        // One block: the whole grid.
+        convolve_block(data, &mut Vec::new());
+    } else {
+        data.par_chunks_mut(inner * n)
+            .for_each_init(Vec::new, |out, block| {
+                if block.iter().any(|&x| x != 0.0) {
+                    convolve_block(block, out)
+                }
+            });
     }
 }
 
