@@ -2,11 +2,14 @@
 //! dense enough for contact; volumes true to the voxels; the side detected and mirrored; the
 //! model directory round-trips.
 
+use kneesim::anatomy::frames::BoneFrame;
+use kneesim::anatomy::jcs::joint_coordinates;
 use kneesim::imaging::LabelVolume;
 use kneesim::import::{self, EMBEDDED_NAME, ImportOptions, ImportReport};
 use kneesim::mesh::topology;
 use kneesim::model::{KneeModel, Side};
 use kneesim::structures::{LabelMapping, Structure};
+use nalgebra::{Point3, Vector3};
 use std::sync::OnceLock;
 
 fn embedded() -> &'static (KneeModel, ImportReport) {
@@ -127,6 +130,60 @@ fn the_embedded_knee_is_a_right_knee_and_its_mirror_a_left_one() {
     let a = model.mesh(Structure::Femur).unwrap().signed_volume_mm3();
     let b = mirrored.mesh(Structure::Femur).unwrap().signed_volume_mm3();
     assert!((a - b).abs() / a < 1e-6, "{a} vs {b}");
+    // Its landmarks are the mirror images of the right knee's, within what two meshings of
+    // one bone differ by (remeshing visits a mirrored surface's triangles in another order,
+    // so the vertices differ; tests/anatomy.rs checks exact mirror images of one mesh)…
+    assert!(!model.file.landmarks.is_empty());
+    for (name, l) in &model.file.landmarks {
+        let m = &mirrored.file.landmarks[name].position_mm;
+        let expected = [-l.position_mm[0], l.position_mm[1], l.position_mm[2]];
+        let d = (0..3)
+            .map(|i| (m[i] - expected[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        println!("{name}: the mirrored re-import differs by {d:.3} mm");
+        assert!(
+            d < 1.5,
+            "{name}: {m:?} vs mirrored {expected:?} ({d:.3} mm)"
+        );
+    }
+    // …and the MRI pose has the same clinical-sign joint coordinates.
+    let jcs = |m: &KneeModel| {
+        let frame = |name: &str| {
+            let f = &m.file.frames[name];
+            BoneFrame::from_axes(
+                Point3::from(f.origin_mm),
+                Vector3::from(f.x_axis),
+                Vector3::from(f.y_axis),
+                Vector3::from(f.z_axis),
+            )
+            .unwrap()
+        };
+        joint_coordinates(&frame("femur"), &frame("tibia"), m.file.side).unwrap()
+    };
+    let (r, l) = (jcs(model), jcs(&mirrored));
+    println!("MRI pose, right: {r:?}\nMRI pose, mirrored: {l:?}");
+    // Known open problem (anatomy issue): the tibial shaft axis rests on few slices of the
+    // short imaged tibia, and two meshings tilt it by up to ~2.5° in the frontal plane.
+    // The bound says how far this is from the 0.5° the issue asks for.
+    let angles = |c: &kneesim::anatomy::jcs::JointCoordinates| {
+        [
+            c.flexion_deg(),
+            c.abduction_deg(),
+            c.external_rotation_deg(),
+        ]
+    };
+    for (a, b) in angles(&r).iter().zip(angles(&l)) {
+        assert!(
+            (a - b).abs() < 3.0,
+            "angles {:?} vs {:?}",
+            angles(&r),
+            angles(&l)
+        );
+    }
+    for (a, b) in [(r.s1_mm, l.s1_mm), (r.s2_mm, l.s2_mm), (r.s3_mm, l.s3_mm)] {
+        assert!((a - b).abs() < 1.5, "translations {r:?} vs {l:?}");
+    }
 }
 
 #[test]

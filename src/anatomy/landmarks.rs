@@ -77,6 +77,12 @@ const CAP_COSINE: f64 = 0.6;
 const CONDYLAR_REGION_MM: f64 = 40.0;
 /// Half-width of the mid-plane strip searched for Ofem, mm.
 const MIDPLANE_HALF_MM: f64 = 3.0;
+/// Ofem and the tibial spines are the mean of the vertices within this distance of the
+/// extreme one: a single extreme vertex of a flat notch roof or a blunt spine jumps by
+/// millimetres between two meshings of the same bone (a mirrored import moved Ofem 2.3 mm
+/// and Otib 1.1 mm); the mean of the top band does not.
+const OFEM_BAND_MM: f64 = 1.5;
+const SPINE_BAND_MM: f64 = 1.0;
 
 /// The ten landmarks of paper §2.1.1 in world mm. Chip and Cank are outside a knee MRI and
 /// are only set when the user gives them.
@@ -433,6 +439,23 @@ fn argmax<'a>(
         .map(|(_, p)| p)
 }
 
+/// The mean of the kept points whose score is within `band` of the best score.
+fn top_band_mean<'a>(
+    points: impl Iterator<Item = &'a Point3<f64>> + Clone,
+    keep: impl Fn(&Point3<f64>) -> bool,
+    score: impl Fn(&Point3<f64>) -> f64,
+    band: f64,
+) -> Option<Point3<f64>> {
+    let best = argmax(points.clone(), &keep, &score)?;
+    let top = score(&best) - band;
+    let (sum, n) = points
+        .filter(|p| keep(p) && score(p) >= top)
+        .fold((Vector3::zeros(), 0usize), |(s, n), p| {
+            (s + p.coords, n + 1)
+        });
+    Some(Point3::from(sum / n as f64))
+}
+
 /// Detect the landmarks, the shaft axes and the bone frames of a knee (method in the module
 /// doc). Needs the femur, the tibia and both tibial cartilage plates.
 pub fn detect_landmarks(
@@ -493,10 +516,11 @@ pub fn detect_landmarks(
             (lo.min(ap(p)), hi.max(ap(p)))
         });
     let ap_mid = (ap_lo + ap_hi) / 2.0;
-    let ofem = argmax(
+    let ofem = top_band_mean(
         femur.vertices.iter(),
         |p| condylar(p) && (ml(p) - mid).abs() <= MIDPLANE_HALF_MM && ap(p) < ap_mid,
         |p| -h(p),
+        OFEM_BAND_MM,
     )
     .ok_or_else(|| none("Ofem"))?;
 
@@ -524,14 +548,14 @@ pub fn detect_landmarks(
         let x = mlt(p);
         x >= m + 0.25 * span && x <= l - 0.25 * span && (apt(p) - ap_c).abs() <= 0.4 * span
     };
-    let medial_spine = argmax(tibia.vertices.iter(), |p| in_strip(p) && mlt(p) < mid_t, ht)
+    let spine = |medial: bool| {
+        let keep = |p: &Point3<f64>| in_strip(p) && (mlt(p) < mid_t) == medial;
+        top_band_mean(tibia.vertices.iter(), keep, ht, SPINE_BAND_MM)
+    };
+    let medial_spine = spine(true)
         .ok_or_else(|| Error::invalid("landmarks: no tibia between the plates (medial spine)"))?;
-    let lateral_spine = argmax(
-        tibia.vertices.iter(),
-        |p| in_strip(p) && mlt(p) >= mid_t,
-        ht,
-    )
-    .ok_or_else(|| Error::invalid("landmarks: no tibia between the plates (lateral spine)"))?;
+    let lateral_spine = spine(false)
+        .ok_or_else(|| Error::invalid("landmarks: no tibia between the plates (lateral spine)"))?;
     let otib = Point3::from((medial_spine.coords + lateral_spine.coords) / 2.0);
 
     let landmarks = Landmarks {
