@@ -2,18 +2,10 @@
 //! a PNG sequence or a movie export), on whatever adapter the environment selects.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use kneesim::import::{EMBEDDED_NAME, ImportOptions, build_model, embedded_volume};
 use kneesim::render::{Camera, FrameState, GpuDevice, Renderer, Scene, View};
 
 fn frame_1280x720(c: &mut Criterion) {
-    let volume = embedded_volume().unwrap();
-    let (model, _) = build_model(
-        &volume,
-        EMBEDDED_NAME,
-        &ImportOptions::default(),
-        &|_, _| {},
-    )
-    .unwrap();
+    let (model, _) = kneesim::import::embedded_model().unwrap();
     let scene = Scene::from_model(&model);
     let frame = FrameState::mri_pose(&model);
     let camera = Camera::framing(View::Isometric, &scene);

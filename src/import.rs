@@ -32,6 +32,17 @@ pub fn embedded_volume() -> Result<LabelVolume> {
     nrrd::parse_nrrd(EMBEDDED_SEGMENTATION, None).map_err(|e| e.in_file("assets/segmentation.nrrd"))
 }
 
+/// The embedded knee imported with the default options (what `kneesim` does with no
+/// `--model`).
+pub fn embedded_model() -> Result<(KneeModel, ImportReport)> {
+    build_model(
+        &embedded_volume()?,
+        EMBEDDED_NAME,
+        &ImportOptions::default(),
+        &|_, _| {},
+    )
+}
+
 /// How a structure's mask becomes its final mesh.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MeshingParams {

@@ -218,11 +218,7 @@ fn print_import_report(report: &ImportReport) {
 fn load_model(model: Option<&Path>) -> Result<KneeModel> {
     match model {
         Some(dir) => KneeModel::load(dir),
-        None => {
-            let volume = import::embedded_volume()?;
-            let options = ImportOptions::default();
-            Ok(import::build_model(&volume, EMBEDDED_NAME, &options, &|_, _| {})?.0)
-        }
+        None => Ok(import::embedded_model()?.0),
     }
 }
 

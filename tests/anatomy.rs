@@ -9,7 +9,7 @@ use kneesim::anatomy::jcs::joint_coordinates;
 use kneesim::anatomy::landmarks::{
     DetectedAnatomy, LANDMARK_NAMES, Landmarks, detect_landmarks, read_landmarks_file,
 };
-use kneesim::import::{self, EMBEDDED_NAME, ImportOptions};
+use kneesim::import;
 use kneesim::mesh::TriMesh;
 use kneesim::model::{Body, KneeModel, Ligament, PointSource, Side};
 use kneesim::structures::Structure;
@@ -19,17 +19,7 @@ use std::sync::OnceLock;
 
 fn model() -> &'static KneeModel {
     static MODEL: OnceLock<KneeModel> = OnceLock::new();
-    MODEL.get_or_init(|| {
-        let volume = import::embedded_volume().expect("embedded knee decodes");
-        import::build_model(
-            &volume,
-            EMBEDDED_NAME,
-            &ImportOptions::default(),
-            &|_, _| {},
-        )
-        .expect("embedded knee imports")
-        .0
-    })
+    MODEL.get_or_init(|| import::embedded_model().expect("embedded knee imports").0)
 }
 
 fn meshes() -> &'static BTreeMap<Structure, TriMesh> {

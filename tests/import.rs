@@ -5,7 +5,7 @@
 use kneesim::anatomy::frames::BoneFrame;
 use kneesim::anatomy::jcs::joint_coordinates;
 use kneesim::imaging::LabelVolume;
-use kneesim::import::{self, EMBEDDED_NAME, ImportOptions, ImportReport};
+use kneesim::import::{self, ImportOptions, ImportReport};
 use kneesim::mesh::topology;
 use kneesim::model::{KneeModel, Side};
 use kneesim::structures::{LabelMapping, Structure};
@@ -14,16 +14,7 @@ use std::sync::OnceLock;
 
 fn embedded() -> &'static (KneeModel, ImportReport) {
     static MODEL: OnceLock<(KneeModel, ImportReport)> = OnceLock::new();
-    MODEL.get_or_init(|| {
-        let volume = import::embedded_volume().expect("embedded knee decodes");
-        import::build_model(
-            &volume,
-            EMBEDDED_NAME,
-            &ImportOptions::default(),
-            &|_, _| {},
-        )
-        .expect("embedded knee imports")
-    })
+    MODEL.get_or_init(|| import::embedded_model().expect("embedded knee imports"))
 }
 
 #[test]

@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use image::{Rgba, RgbaImage};
-use kneesim::import::{EMBEDDED_NAME, ImportOptions, build_model, embedded_volume};
 use kneesim::model::KneeModel;
 use kneesim::render::scene::{BACKGROUND_SRGB, SLACK_SRGB};
 use kneesim::render::{
@@ -36,17 +35,7 @@ fn gpu() -> &'static GpuDevice {
 /// The embedded knee, imported once per test binary (a few seconds).
 fn knee() -> &'static KneeModel {
     static KNEE: OnceLock<KneeModel> = OnceLock::new();
-    KNEE.get_or_init(|| {
-        let volume = embedded_volume().unwrap();
-        build_model(
-            &volume,
-            EMBEDDED_NAME,
-            &ImportOptions::default(),
-            &|_, _| {},
-        )
-        .unwrap()
-        .0
-    })
+    KNEE.get_or_init(|| kneesim::import::embedded_model().unwrap().0)
 }
 
 // --- golden images ------------------------------------------------------------------------

@@ -44,7 +44,7 @@
 use super::frames::lateral_sign;
 use super::landmarks::DetectedAnatomy;
 use crate::mechanics::ligament::{DEFAULT_TRANSITION_STRAIN, default_parameters};
-use crate::mesh::TriMesh;
+use crate::mesh::{TriMesh, closest_point_on_triangle};
 use crate::model::{Attachment, Body, Ligament, PointSource, Side};
 use crate::structures::Structure;
 use crate::{Error, Result};
@@ -233,54 +233,6 @@ const ATLAS: [Bundle; 15] = {
 const LCL_WITHOUT_FIBULA: Site = site(Ref::Lctc, [22.0, -8.0, -25.0], LATERAL);
 const APL_WITHOUT_FIBULA: Site = site(Ref::Lctc, [12.0, -18.0, -14.0], POSTERIOR);
 
-/// The closest point of triangle `abc` to `p` (Ericson, Real-Time Collision Detection §5.1.5).
-pub fn closest_point_on_triangle(
-    p: &Point3<f64>,
-    a: &Point3<f64>,
-    b: &Point3<f64>,
-    c: &Point3<f64>,
-) -> Point3<f64> {
-    let ab = b - a;
-    let ac = c - a;
-    let ap = p - a;
-    let d1 = ab.dot(&ap);
-    let d2 = ac.dot(&ap);
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return *a;
-    }
-    let bp = p - b;
-    let d3 = ab.dot(&bp);
-    let d4 = ac.dot(&bp);
-    if d3 >= 0.0 && d4 <= d3 {
-        return *b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        let v = d1 / (d1 - d3);
-        return a + ab * v;
-    }
-    let cp = p - c;
-    let d5 = ab.dot(&cp);
-    let d6 = ac.dot(&cp);
-    if d6 >= 0.0 && d5 <= d6 {
-        return *c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        let w = d2 / (d2 - d6);
-        return a + ac * w;
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return b + (c - b) * w;
-    }
-    let denom = 1.0 / (va + vb + vc);
-    let v = vb * denom;
-    let w = vc * denom;
-    a + ab * v + ac * w
-}
-
 /// The closest point of `mesh` to `p` and its distance (brute force over the triangles),
 /// among the triangles whose outward normal passes `keep`; `None` when none does.
 pub fn closest_point_on_mesh_where(
@@ -295,7 +247,7 @@ pub fn closest_point_on_mesh_where(
             continue;
         }
         let [a, b, c] = mesh.corners(t);
-        let q = closest_point_on_triangle(p, &a, &b, &c);
+        let q = closest_point_on_triangle(p, &a, &b, &c).0;
         let d = (q - p).norm();
         if best.is_none_or(|(_, bd)| d < bd) {
             best = Some((q, d));
@@ -528,7 +480,7 @@ mod tests {
     #[test]
     fn closest_point_on_triangle_covers_every_region() {
         let (a, b, c) = (p(0.0, 0.0, 0.0), p(4.0, 0.0, 0.0), p(0.0, 4.0, 0.0));
-        let q = |x, y, z| closest_point_on_triangle(&p(x, y, z), &a, &b, &c);
+        let q = |x, y, z| closest_point_on_triangle(&p(x, y, z), &a, &b, &c).0;
         assert_eq!(q(-1.0, -1.0, 3.0), a);
         assert_eq!(q(6.0, -1.0, 1.0), b);
         assert_eq!(q(-1.0, 7.0, -2.0), c);
@@ -546,7 +498,7 @@ mod tests {
             .iter()
             .enumerate()
         {
-            let best = (closest_point_on_triangle(q, &a, &b, &c) - q).norm();
+            let best = (closest_point_on_triangle(q, &a, &b, &c).0 - q).norm();
             for s in 0..=40 {
                 for t in 0..=(40 - s) {
                     let (u, v) = (s as f64 / 40.0, t as f64 / 40.0);
