@@ -123,7 +123,8 @@ fn the_embedded_knee_is_a_right_knee_and_its_mirror_a_left_one() {
     assert!((a - b).abs() / a < 1e-6, "{a} vs {b}");
     // Its landmarks are the mirror images of the right knee's, within what two meshings of
     // one bone differ by (remeshing visits a mirrored surface's triangles in another order,
-    // so the vertices differ; tests/anatomy.rs checks exact mirror images of one mesh)…
+    // so the vertices differ; tests/anatomy.rs checks exact mirror images of one mesh; the
+    // epicondyles, single extreme vertices, move most: 0.46 mm)…
     assert!(!model.file.landmarks.is_empty());
     for (name, l) in &model.file.landmarks {
         let m = &mirrored.file.landmarks[name].position_mm;
@@ -134,7 +135,7 @@ fn the_embedded_knee_is_a_right_knee_and_its_mirror_a_left_one() {
             .sqrt();
         println!("{name}: the mirrored re-import differs by {d:.3} mm");
         assert!(
-            d < 1.5,
+            d < 0.75,
             "{name}: {m:?} vs mirrored {expected:?} ({d:.3} mm)"
         );
     }
@@ -154,9 +155,8 @@ fn the_embedded_knee_is_a_right_knee_and_its_mirror_a_left_one() {
     };
     let (r, l) = (jcs(model), jcs(&mirrored));
     println!("MRI pose, right: {r:?}\nMRI pose, mirrored: {l:?}");
-    // Known open problem (anatomy issue): the tibial shaft axis rests on few slices of the
-    // short imaged tibia, and two meshings tilt it by up to ~2.5° in the frontal plane.
-    // The bound says how far this is from the 0.5° the issue asks for.
+    // The issue's bound: 0.5° and 0.5 mm. (Before the surface samples were subdivided, the
+    // tibial shaft fit of two meshings differed by 2.4° of abduction.)
     let angles = |c: &kneesim::anatomy::jcs::JointCoordinates| {
         [
             c.flexion_deg(),
@@ -166,14 +166,14 @@ fn the_embedded_knee_is_a_right_knee_and_its_mirror_a_left_one() {
     };
     for (a, b) in angles(&r).iter().zip(angles(&l)) {
         assert!(
-            (a - b).abs() < 3.0,
+            (a - b).abs() < 0.5,
             "angles {:?} vs {:?}",
             angles(&r),
             angles(&l)
         );
     }
     for (a, b) in [(r.s1_mm, l.s1_mm), (r.s2_mm, l.s2_mm), (r.s3_mm, l.s3_mm)] {
-        assert!((a - b).abs() < 1.5, "translations {r:?} vs {l:?}");
+        assert!((a - b).abs() < 0.5, "translations {r:?} vs {l:?}");
     }
 }
 

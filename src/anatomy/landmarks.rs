@@ -284,19 +284,46 @@ struct Sample {
 }
 
 fn samples(mesh: &TriMesh) -> Vec<Sample> {
-    (0..mesh.triangles.len())
-        .filter_map(|t| {
-            let [a, b, c] = mesh.corners(t);
-            let scaled = (b - a).cross(&(c - a));
-            let len = scaled.norm();
-            (len > 0.0).then(|| Sample {
-                p: Point3::from((a.coords + b.coords + c.coords) / 3.0),
-                area: 0.5 * len,
-                n: scaled / len,
-            })
-        })
-        .collect()
+    // Each triangle is split into SUBDIVISION² equal sub-triangles, one sample at each
+    // centroid: slicing by sample height then cuts the surface nearly where the slice
+    // planes are, rather than wherever a 1.5 mm triangle's centroid happens to fall, so two
+    // meshings of one bone give the same slice centroids.
+    const N: usize = SUBDIVISION;
+    let mut out = Vec::with_capacity(mesh.triangles.len() * N * N);
+    for t in 0..mesh.triangles.len() {
+        let [a, b, c] = mesh.corners(t);
+        let scaled = (b - a).cross(&(c - a));
+        let len = scaled.norm();
+        if len <= 0.0 {
+            continue;
+        }
+        let (n, area) = (scaled / len, 0.5 * len / (N * N) as f64);
+        let at = |u: f64, v: f64| {
+            Point3::from(a.coords + (b - a) * (u / N as f64) + (c - a) * (v / N as f64))
+        };
+        for i in 0..N {
+            for j in 0..N - i {
+                let (i, j) = (i as f64, j as f64);
+                out.push(Sample {
+                    p: at(i + 1.0 / 3.0, j + 1.0 / 3.0),
+                    area,
+                    n,
+                });
+                if i + j < (N - 1) as f64 {
+                    out.push(Sample {
+                        p: at(i + 2.0 / 3.0, j + 2.0 / 3.0),
+                        area,
+                        n,
+                    });
+                }
+            }
+        }
+    }
+    out
 }
+
+/// Sub-triangles per triangle edge for the surface samples (see [`samples`]).
+const SUBDIVISION: usize = 4;
 
 /// Area-weighted centroid of the samples, with the area they cover.
 fn weighted_centroid<'a>(samples: impl Iterator<Item = &'a Sample>) -> Option<(Point3<f64>, f64)> {
