@@ -3,6 +3,7 @@
 //! The inputs mimic what the importer produces: marching tetrahedra over an implicit function
 //! sampled on an anisotropic MRI-like grid (many slivers), closed and outward-oriented.
 
+use kneesim::imaging::surface::{ScalarGrid, marching_tetrahedra};
 use kneesim::mesh::TriMesh;
 use kneesim::mesh::remesh::{
     QualityStats, RemeshParams, connected_components, isotropic_remesh, isotropic_remesh_with,
@@ -12,95 +13,36 @@ use nalgebra::{Point3, Vector3};
 use std::collections::HashMap;
 use std::time::Instant;
 
-/// Marching tetrahedra (six Kuhn tetrahedra per grid cube) of `{f < 0}` over the box
-/// `lo..hi` sampled every `h` mm. `f` must be positive on the box boundary.
+/// The importer's marching tetrahedra of `{f < 0}` over the box `lo..hi` sampled every `h`
+/// mm. `f` must be positive on the box boundary.
 fn marching_tets(
     f: impl Fn(Point3<f64>) -> f64,
     lo: Point3<f64>,
     hi: Point3<f64>,
     h: [f64; 3],
 ) -> TriMesh {
-    let n = [0, 1, 2].map(|i| ((hi[i] - lo[i]) / h[i]).ceil() as usize + 1);
-    let node = |i: usize, j: usize, k: usize| {
-        Point3::new(
-            lo.x + i as f64 * h[0],
-            lo.y + j as f64 * h[1],
-            lo.z + k as f64 * h[2],
-        )
-    };
-    let id = |i: usize, j: usize, k: usize| i + n[0] * (j + n[1] * k);
-    let mut val = vec![0.0; n[0] * n[1] * n[2]];
-    for k in 0..n[2] {
-        for j in 0..n[1] {
-            for i in 0..n[0] {
-                let v = f(node(i, j, k));
-                val[id(i, j, k)] = if v == 0.0 { 1e-12 } else { v };
+    let dims = [0, 1, 2].map(|i| ((hi[i] - lo[i]) / h[i]).ceil() as usize + 1);
+    let mut data = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                let p = Point3::new(
+                    lo.x + i as f64 * h[0],
+                    lo.y + j as f64 * h[1],
+                    lo.z + k as f64 * h[2],
+                );
+                // The importer's inside is `value > iso`.
+                data.push(-f(p) as f32);
             }
         }
     }
-    let pos = |g: usize| node(g % n[0], (g / n[0]) % n[1], g / (n[0] * n[1]));
-    let mut mesh = TriMesh::default();
-    let mut edge_vertex: HashMap<(usize, usize), u32> = HashMap::new();
-    let mut cut = |a: usize, b: usize, mesh: &mut TriMesh| -> u32 {
-        let key = (a.min(b), a.max(b));
-        *edge_vertex.entry(key).or_insert_with(|| {
-            let (fa, fb) = (val[key.0], val[key.1]);
-            let t = fa / (fa - fb);
-            mesh.vertices
-                .push(pos(key.0) + (pos(key.1) - pos(key.0)) * t);
-            mesh.vertices.len() as u32 - 1
-        })
+    let grid = ScalarGrid {
+        dims,
+        data,
+        origin_vox: lo.coords.into(),
+        step_vox: h,
     };
-    const TETS: [[usize; 4]; 6] = [
-        [0, 1, 3, 7],
-        [0, 1, 5, 7],
-        [0, 2, 3, 7],
-        [0, 2, 6, 7],
-        [0, 4, 5, 7],
-        [0, 4, 6, 7],
-    ];
-    for k in 0..n[2] - 1 {
-        for j in 0..n[1] - 1 {
-            for i in 0..n[0] - 1 {
-                let corner = |c: usize| id(i + (c & 1), j + ((c >> 1) & 1), k + (c >> 2));
-                for tet in TETS {
-                    let g = tet.map(corner);
-                    let (inside, outside): (Vec<usize>, Vec<usize>) =
-                        g.iter().partition(|&&v| val[v] < 0.0);
-                    if inside.is_empty() || outside.is_empty() {
-                        continue;
-                    }
-                    let centre = |s: &[usize]| {
-                        s.iter().map(|&v| pos(v).coords).sum::<Vector3<f64>>() / s.len() as f64
-                    };
-                    let outward = centre(&outside) - centre(&inside);
-                    let polygon: Vec<u32> = match (inside.len(), outside.len()) {
-                        (1, _) => outside
-                            .iter()
-                            .map(|&o| cut(inside[0], o, &mut mesh))
-                            .collect(),
-                        (_, 1) => inside
-                            .iter()
-                            .map(|&i| cut(i, outside[0], &mut mesh))
-                            .collect(),
-                        _ => [(0, 0), (0, 1), (1, 1), (1, 0)]
-                            .iter()
-                            .map(|&(a, b)| cut(inside[a], outside[b], &mut mesh))
-                            .collect(),
-                    };
-                    for t in 1..polygon.len() - 1 {
-                        let mut tri = [polygon[0], polygon[t], polygon[t + 1]];
-                        let [a, b, c] = tri.map(|v| mesh.vertices[v as usize]);
-                        if (b - a).cross(&(c - a)).dot(&outward) < 0.0 {
-                            tri.swap(1, 2);
-                        }
-                        mesh.triangles.push(tri);
-                    }
-                }
-            }
-        }
-    }
-    mesh
+    marching_tetrahedra(&grid, 0.0)
 }
 
 const MRI_SPACING: [f64; 3] = [0.36, 0.36, 0.7];
