@@ -205,48 +205,25 @@ fn create_pipeline(
     mesh_layout: &wgpu::BindGroupLayout,
     sample_count: u32,
 ) -> wgpu::RenderPipeline {
-    let module = super::shader_module(device, "mesh.wgsl");
-    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("kneesim mesh"),
-        bind_group_layouts: &[Some(globals_layout), Some(mesh_layout)],
-        immediate_size: 0,
-    });
     let vertex_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
     let scalar_attributes = wgpu::vertex_attr_array![2 => Float32];
-    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-        label: Some("kneesim mesh"),
-        layout: Some(&layout),
-        vertex: wgpu::VertexState {
-            module: &module,
-            entry_point: Some("vs_main"),
-            compilation_options: Default::default(),
-            buffers: &[
-                Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<MeshVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &vertex_attributes,
-                }),
-                Some(wgpu::VertexBufferLayout {
-                    array_stride: 4,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &scalar_attributes,
-                }),
-            ],
-        },
-        // No culling: the lighting is two-sided and clipped meshes show their inside.
-        primitive: wgpu::PrimitiveState::default(),
-        depth_stencil: Some(super::depth_state()),
-        multisample: wgpu::MultisampleState {
-            count: sample_count,
-            ..Default::default()
-        },
-        fragment: Some(wgpu::FragmentState {
-            module: &module,
-            entry_point: Some("fs_main"),
-            compilation_options: Default::default(),
-            targets: &[Some(super::readback::COLOR_FORMAT.into())],
-        }),
-        multiview_mask: None,
-        cache: None,
-    })
+    super::scene_pipeline(
+        device,
+        "kneesim mesh",
+        "mesh.wgsl",
+        &[Some(globals_layout), Some(mesh_layout)],
+        &[
+            Some(wgpu::VertexBufferLayout {
+                array_stride: std::mem::size_of::<MeshVertex>() as u64,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &vertex_attributes,
+            }),
+            Some(wgpu::VertexBufferLayout {
+                array_stride: 4,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &scalar_attributes,
+            }),
+        ],
+        sample_count,
+    )
 }

@@ -89,6 +89,49 @@ fn uniform_entry(visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// A pipeline drawing into the scene's colour and depth targets: `shader`'s `vs_main` and
+/// `fs_main`, no culling (meshes are lit two-sided, line quads wind either way), depth
+/// test, `sample_count` samples. The mesh and line pipelines differ only in their inputs.
+fn scene_pipeline(
+    device: &wgpu::Device,
+    label: &str,
+    shader: &str,
+    bind_group_layouts: &[Option<&wgpu::BindGroupLayout>],
+    buffers: &[Option<wgpu::VertexBufferLayout<'_>>],
+    sample_count: u32,
+) -> wgpu::RenderPipeline {
+    let module = shader_module(device, shader);
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(label),
+        bind_group_layouts,
+        immediate_size: 0,
+    });
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(label),
+        layout: Some(&layout),
+        vertex: wgpu::VertexState {
+            module: &module,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers,
+        },
+        primitive: wgpu::PrimitiveState::default(),
+        depth_stencil: Some(depth_state()),
+        multisample: wgpu::MultisampleState {
+            count: sample_count,
+            ..Default::default()
+        },
+        fragment: Some(wgpu::FragmentState {
+            module: &module,
+            entry_point: Some("fs_main"),
+            compilation_options: Default::default(),
+            targets: &[Some(readback::COLOR_FORMAT.into())],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
 fn depth_state() -> wgpu::DepthStencilState {
     wgpu::DepthStencilState {
         format: readback::DEPTH_FORMAT,
