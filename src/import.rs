@@ -264,7 +264,6 @@ pub fn build_model(
         .collect();
 
     let mut meshes: BTreeMap<Structure, TriMesh> = BTreeMap::new();
-    let warnings: Vec<String> = Vec::new();
     for (structure, _label, mut pieces) in meshed {
         if pieces.is_empty() {
             crate::bail!(
@@ -308,7 +307,6 @@ pub fn build_model(
     };
     let (model, mut report) = finish_model(meshes, &origins, source, options)?;
     report.missing_optional = missing_optional;
-    report.warnings.splice(0..0, warnings);
     report.seconds = start.elapsed().as_secs_f64();
     Ok((model, report))
 }

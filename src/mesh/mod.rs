@@ -186,6 +186,32 @@ pub fn closest_point_on_triangle(
     (a + ab * (vb * denom) + ac * (vc * denom), true)
 }
 
+/// The octahedron with its vertices on the unit axes, outward, for unit tests.
+#[cfg(test)]
+pub(crate) fn test_octahedron() -> TriMesh {
+    let v = [
+        [1., 0., 0.],
+        [-1., 0., 0.],
+        [0., 1., 0.],
+        [0., -1., 0.],
+        [0., 0., 1.],
+        [0., 0., -1.],
+    ]
+    .map(Point3::from)
+    .to_vec();
+    let t = vec![
+        [0, 2, 4],
+        [2, 1, 4],
+        [1, 3, 4],
+        [3, 0, 4],
+        [2, 0, 5],
+        [1, 2, 5],
+        [3, 1, 5],
+        [0, 3, 5],
+    ];
+    TriMesh::new(v, t)
+}
+
 /// The corner tetrahedron (0,0,0), e_x, e_y, e_z, outward: volume 1/6, for unit tests.
 #[cfg(test)]
 pub(crate) fn test_tetrahedron() -> TriMesh {

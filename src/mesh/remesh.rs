@@ -612,26 +612,10 @@ mod tests {
 
     /// Octahedron subdivided `levels` times, pushed onto the sphere of radius `r`.
     fn sphere(r: f64, levels: usize) -> TriMesh {
-        let mut v: Vec<Point3<f64>> = [
-            [1., 0., 0.],
-            [-1., 0., 0.],
-            [0., 1., 0.],
-            [0., -1., 0.],
-            [0., 0., 1.],
-            [0., 0., -1.],
-        ]
-        .map(Point3::from)
-        .to_vec();
-        let mut t: Vec<[u32; 3]> = vec![
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ];
+        let TriMesh {
+            vertices: mut v,
+            triangles: mut t,
+        } = crate::mesh::test_octahedron();
         for _ in 0..levels {
             let mut mid = std::collections::HashMap::new();
             let mut next = Vec::new();

@@ -427,30 +427,7 @@ impl HeMesh {
 mod tests {
     use super::*;
 
-    /// Octahedron with vertices on the axes, outward.
-    fn octahedron() -> TriMesh {
-        let v = [
-            [1., 0., 0.],
-            [-1., 0., 0.],
-            [0., 1., 0.],
-            [0., -1., 0.],
-            [0., 0., 1.],
-            [0., 0., -1.],
-        ]
-        .map(Point3::from)
-        .to_vec();
-        let t = vec![
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ];
-        TriMesh::new(v, t)
-    }
+    use crate::mesh::test_octahedron as octahedron;
 
     #[test]
     fn split_collapse_flip_keep_invariants() {
