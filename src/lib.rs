@@ -21,5 +21,7 @@ pub mod output;
 #[cfg(feature = "gui")]
 pub mod render;
 pub mod structures;
+pub mod table;
+pub mod trajectory;
 
 pub use error::{Error, Result};

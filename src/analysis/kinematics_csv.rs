@@ -91,6 +91,8 @@ impl fmt::Display for Motion {
 pub enum Phase {
     Flexing,
     Extending,
+    /// A laxity test's load ramp at a fixed flexion angle.
+    Loading,
 }
 
 impl Phase {
@@ -98,7 +100,15 @@ impl Phase {
         match self {
             Phase::Flexing => "flexing",
             Phase::Extending => "extending",
+            Phase::Loading => "loading",
         }
+    }
+
+    /// The phase named `name` (case-insensitive), as written by [`Phase::name`].
+    pub fn parse(name: &str) -> Option<Phase> {
+        [Phase::Flexing, Phase::Extending, Phase::Loading]
+            .into_iter()
+            .find(|p| p.name().eq_ignore_ascii_case(name))
     }
 }
 
@@ -206,13 +216,7 @@ impl KinematicsTable {
                         .expect("present")
                         .push(field(at).parse("a cycle number", |s| s.parse().ok())?),
                     Some(Column::Phase) => table.phase.as_mut().expect("present").push(
-                        field(at).parse("a phase (flexing or extending)", |s| {
-                            match s.to_ascii_lowercase().as_str() {
-                                "flexing" => Some(Phase::Flexing),
-                                "extending" => Some(Phase::Extending),
-                                _ => None,
-                            }
-                        })?,
+                        field(at).parse("a phase (flexing, extending or loading)", Phase::parse)?,
                     ),
                     Some(Column::Converged) => {
                         table

@@ -1,0 +1,579 @@
+//! The result of a simulation: one [`State`] per solved step, and the simulation output
+//! directory that holds it (`kinematics.csv`, `frames.csv`, `ligaments.csv`, `contact.csv`,
+//! `loads.csv`, `summary.json`), written and read back here so that every consumer — plots,
+//! renderer, viewer, `validate` — sees the same numbers.
+//!
+//! Numbers are written at full precision (Rust's shortest representation that parses back to
+//! the same `f64`), so reading a directory back gives the written states to the last bit,
+//! except for angles (stored in degrees, within an ulp of the conversion) and what the files
+//! do not hold (the per-vertex penetration).
+
+use crate::analysis::kinematics_csv::Phase;
+use crate::anatomy::frames::BoneFrame;
+use crate::anatomy::jcs::{ClinicalTranslations, JointCoordinates};
+use crate::mechanics::contact::{BodyPoses, Compartment};
+use crate::model::{KneeModel, Side};
+use crate::table::CsvTable;
+use crate::{Error, Result, bail};
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+pub const KINEMATICS_FILE: &str = "kinematics.csv";
+pub const FRAMES_FILE: &str = "frames.csv";
+pub const LIGAMENTS_FILE: &str = "ligaments.csv";
+pub const CONTACT_FILE: &str = "contact.csv";
+pub const LOADS_FILE: &str = "loads.csv";
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// One ligament bundle at one state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LigamentSample {
+    pub length_mm: f64,
+    /// (L − L0)/L0.
+    pub strain: f64,
+    pub force_n: f64,
+}
+
+/// One compartment's contact at one state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ContactSummary {
+    pub force_n: f64,
+    pub max_penetration_mm: f64,
+    pub area_mm2: f64,
+    /// Centre of pressure in model (MRI world) coordinates, mm; `None` without contact.
+    pub centre_of_pressure_mm: Option<Point3<f64>>,
+}
+
+/// The external load on the tibia, in the tibial anatomical frame (x to the subject's right,
+/// y anterior, z proximal), the moment about the tibial origin.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ExternalLoad {
+    pub force_n: Vector3<f64>,
+    pub moment_nmm: Vector3<f64>,
+}
+
+impl ExternalLoad {
+    pub fn is_zero(&self) -> bool {
+        self.force_n == Vector3::zeros() && self.moment_nmm == Vector3::zeros()
+    }
+}
+
+/// One solved step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct State {
+    pub step: usize,
+    pub cycle: u32,
+    pub phase: Phase,
+    /// The Grood & Suntay coordinates (radians, mm; clinical signs of [`crate::anatomy::jcs`]):
+    /// s1_mm, s2_mm, s3_mm are `medial_lateral_mm`, `anterior_posterior_mm`,
+    /// `superior_inferior_mm` of `kinematics.csv`.
+    pub coordinates: JointCoordinates,
+    /// q1, q2, q3: projections of H onto the joint axes.
+    pub clinical: ClinicalTranslations,
+    /// The anatomical frames in model coordinates at this state.
+    pub femur_frame: BoneFrame,
+    pub tibia_frame: BoneFrame,
+    /// Indexed like [`Trajectory::ligaments`].
+    pub ligaments: Vec<LigamentSample>,
+    /// Indexed by [`Compartment::index`].
+    pub contact: [ContactSummary; 2],
+    /// Penetration of every plate vertex (model mesh order), mm; in memory only.
+    pub penetration_mm: Option<[Vec<f32>; 2]>,
+    pub load: ExternalLoad,
+    pub converged: bool,
+    pub iterations: u32,
+    pub residual_force_n: f64,
+    pub residual_moment_nmm: f64,
+}
+
+/// The femoral and tibial anatomical frames of a model at its (MRI) pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelFrames {
+    pub femur: BoneFrame,
+    pub tibia: BoneFrame,
+}
+
+impl ModelFrames {
+    /// The frames stored in the model's `[frames]` section.
+    pub fn of(model: &KneeModel) -> Result<Self> {
+        let frame = |name: &str| -> Result<BoneFrame> {
+            let Some(f) = model.file.frames.get(name) else {
+                bail!("the model has no {name} frame (re-import it)");
+            };
+            BoneFrame::from_axes(
+                Point3::from(f.origin_mm),
+                Vector3::from(f.x_axis),
+                Vector3::from(f.y_axis),
+                Vector3::from(f.z_axis),
+            )
+            .map_err(|e| Error::invalid(format!("the model's {name} frame: {e}")))
+        };
+        Ok(ModelFrames {
+            femur: frame("femur")?,
+            tibia: frame("tibia")?,
+        })
+    }
+}
+
+impl State {
+    /// The body poses that carry the model's meshes and attachments (given at the MRI pose)
+    /// to this state: P·F_mri = F_now for each bone.
+    pub fn body_poses(&self, model_frames: &ModelFrames) -> BodyPoses {
+        let pose =
+            |now: &BoneFrame, then: &BoneFrame| now.as_isometry() * then.as_isometry().inverse();
+        BodyPoses {
+            femur: pose(&self.femur_frame, &model_frames.femur),
+            tibia: pose(&self.tibia_frame, &model_frames.tibia),
+        }
+    }
+
+    pub fn flexion_deg(&self) -> f64 {
+        self.coordinates.flexion_deg()
+    }
+}
+
+/// A simulation's states, with the side of the knee and the ligament names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    pub side: Side,
+    pub ligaments: Vec<String>,
+    pub states: Vec<State>,
+}
+
+const KINEMATICS_HEADER: &str = "step,cycle,phase,flexion_deg,abduction_deg,\
+external_rotation_deg,medial_lateral_mm,anterior_posterior_mm,superior_inferior_mm,q1_mm,q2_mm,\
+q3_mm,converged,iterations,residual_force_n,residual_moment_nmm";
+const LIGAMENTS_HEADER: &str = "step,flexion_deg,ligament,length_mm,strain,force_n";
+const CONTACT_HEADER: &str = "step,flexion_deg,compartment,force_n,max_penetration_mm,area_mm2,\
+cop_x_mm,cop_y_mm,cop_z_mm";
+const LOADS_HEADER: &str = "step,flexion_deg,force_x_n,force_y_n,force_z_n,moment_x_nmm,\
+moment_y_nmm,moment_z_nmm";
+const BONES: [&str; 2] = ["femur", "tibia"];
+
+fn frames_header() -> String {
+    let mut h = String::from("step");
+    for bone in BONES {
+        for c in ["x", "y", "z"] {
+            let _ = write!(h, ",{bone}_origin_{c}");
+        }
+        for axis in ["x", "y", "z"] {
+            for c in ["x", "y", "z"] {
+                let _ = write!(h, ",{bone}_{axis}_{c}");
+            }
+        }
+    }
+    h
+}
+
+fn write_frame(out: &mut String, f: &BoneFrame) {
+    for v in f.origin.coords.iter() {
+        let _ = write!(out, ",{v}");
+    }
+    for axis in [f.axis_x(), f.axis_y(), f.axis_z()] {
+        for v in axis.iter() {
+            let _ = write!(out, ",{v}");
+        }
+    }
+}
+
+fn side_name(side: Side) -> &'static str {
+    match side {
+        Side::Right => "right",
+        Side::Left => "left",
+    }
+}
+
+impl Trajectory {
+    pub fn ligament_index(&self, name: &str) -> Option<usize> {
+        self.ligaments.iter().position(|l| l == name)
+    }
+
+    /// The text of `kinematics.csv`.
+    pub fn kinematics_csv(&self) -> String {
+        let mut out = format!("{KINEMATICS_HEADER}\n");
+        for s in &self.states {
+            let c = &s.coordinates;
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                s.step,
+                s.cycle,
+                s.phase.name(),
+                c.flexion_deg(),
+                c.abduction_deg(),
+                c.external_rotation_deg(),
+                c.s1_mm,
+                c.s2_mm,
+                c.s3_mm,
+                s.clinical.q1_mm,
+                s.clinical.q2_mm,
+                s.clinical.q3_mm,
+                s.converged,
+                s.iterations,
+                s.residual_force_n,
+                s.residual_moment_nmm
+            );
+        }
+        out
+    }
+
+    fn frames_csv(&self) -> String {
+        let mut out = frames_header();
+        out.push('\n');
+        for s in &self.states {
+            let _ = write!(out, "{}", s.step);
+            write_frame(&mut out, &s.femur_frame);
+            write_frame(&mut out, &s.tibia_frame);
+            out.push('\n');
+        }
+        out
+    }
+
+    fn ligaments_csv(&self) -> String {
+        let mut out = format!("{LIGAMENTS_HEADER}\n");
+        for s in &self.states {
+            for (name, l) in self.ligaments.iter().zip(&s.ligaments) {
+                let _ = writeln!(
+                    out,
+                    "{},{},{name},{},{},{}",
+                    s.step,
+                    s.flexion_deg(),
+                    l.length_mm,
+                    l.strain,
+                    l.force_n
+                );
+            }
+        }
+        out
+    }
+
+    fn contact_csv(&self) -> String {
+        let mut out = format!("{CONTACT_HEADER}\n");
+        for s in &self.states {
+            for compartment in [Compartment::Medial, Compartment::Lateral] {
+                let c = &s.contact[compartment.index()];
+                let cop = c
+                    .centre_of_pressure_mm
+                    .map(|p| format!("{},{},{}", p.x, p.y, p.z))
+                    .unwrap_or_else(|| ",,".into());
+                let _ = writeln!(
+                    out,
+                    "{},{},{},{},{},{},{cop}",
+                    s.step,
+                    s.flexion_deg(),
+                    compartment.name(),
+                    c.force_n,
+                    c.max_penetration_mm,
+                    c.area_mm2
+                );
+            }
+        }
+        out
+    }
+
+    fn loads_csv(&self) -> String {
+        let mut out = format!("{LOADS_HEADER}\n");
+        for s in &self.states {
+            let (f, m) = (&s.load.force_n, &s.load.moment_nmm);
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{},{},{}",
+                s.step,
+                s.flexion_deg(),
+                f.x,
+                f.y,
+                f.z,
+                m.x,
+                m.y,
+                m.z
+            );
+        }
+        out
+    }
+
+    /// Write the output directory `dir` whole or not at all. `summary` becomes
+    /// `summary.json`, with `side` and `ligaments` added.
+    pub fn write_dir(&self, dir: &Path, summary: &serde_json::Value) -> Result<()> {
+        let mut summary = summary.clone();
+        if let Some(map) = summary.as_object_mut() {
+            map.insert("side".into(), side_name(self.side).into());
+            map.insert("ligaments".into(), self.ligaments.clone().into());
+        }
+        let files = [
+            (KINEMATICS_FILE, self.kinematics_csv()),
+            (FRAMES_FILE, self.frames_csv()),
+            (LIGAMENTS_FILE, self.ligaments_csv()),
+            (CONTACT_FILE, self.contact_csv()),
+            (LOADS_FILE, self.loads_csv()),
+            (
+                SUMMARY_FILE,
+                serde_json::to_string_pretty(&summary).expect("JSON values serialise") + "\n",
+            ),
+            (crate::output::OUTPUT_MARKER, String::new()),
+        ];
+        crate::output::write_directory_atomically(dir, |tmp| {
+            for (name, text) in &files {
+                let path = tmp.join(name);
+                std::fs::write(&path, text).map_err(|e| Error::io(dir.join(name), e))?;
+            }
+            Ok(())
+        })
+    }
+
+    /// Read a simulation output directory. Errors name the file (and line and column).
+    pub fn read_dir(dir: &Path) -> Result<Trajectory> {
+        let read = |name: &str| -> Result<(std::path::PathBuf, CsvTable)> {
+            let path = dir.join(name);
+            let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+            let table = CsvTable::parse(&text).map_err(|e| e.in_file(&path))?;
+            Ok((path, table))
+        };
+        let summary_path = dir.join(SUMMARY_FILE);
+        let summary: serde_json::Value = std::fs::read_to_string(&summary_path)
+            .map_err(|e| Error::io(&summary_path, e))
+            .and_then(|t| {
+                serde_json::from_str(&t)
+                    .map_err(|e| Error::file(&summary_path, format!("not JSON: {e}")))
+            })?;
+        let side = match summary.get("side").and_then(|s| s.as_str()) {
+            Some("right") => Side::Right,
+            Some("left") => Side::Left,
+            _ => {
+                return Err(Error::file(
+                    &summary_path,
+                    "no \"side\": \"right\" or \"left\"",
+                ));
+            }
+        };
+
+        let (kin_path, kin) = read(KINEMATICS_FILE)?;
+        let mut states = parse_kinematics(&kin).map_err(|e| e.in_file(&kin_path))?;
+        if states.is_empty() {
+            return Err(Error::file(&kin_path, "no data rows"));
+        }
+        let index: BTreeMap<usize, usize> = states
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.step, i))
+            .collect();
+        if index.len() != states.len() {
+            return Err(Error::file(&kin_path, "a step number appears twice"));
+        }
+        let row_of = |table: &CsvTable, row: usize, step_col: usize| -> Result<usize> {
+            let step = table.integer(row, step_col)? as usize;
+            index
+                .get(&step)
+                .copied()
+                .ok_or_else(|| Error::invalid(format!("step {step} is not in {KINEMATICS_FILE}")))
+        };
+
+        let (frames_path, frames) = read(FRAMES_FILE)?;
+        (|| -> Result<()> {
+            let step_col = frames.column("step")?;
+            let mut seen = vec![false; states.len()];
+            for row in 0..frames.len() {
+                let i = row_of(&frames, row, step_col)?;
+                let mut pair = [BoneFrame::new(Point3::origin(), Rotation3::identity()); 2];
+                for (b, bone) in BONES.iter().enumerate() {
+                    let get =
+                        |name: String| -> Result<f64> { frames.number(row, frames.column(&name)?) };
+                    let xyz = |prefix: &str| -> Result<Vector3<f64>> {
+                        Ok(Vector3::new(
+                            get(format!("{bone}_{prefix}_x"))?,
+                            get(format!("{bone}_{prefix}_y"))?,
+                            get(format!("{bone}_{prefix}_z"))?,
+                        ))
+                    };
+                    let axes = Matrix3::from_columns(&[xyz("x")?, xyz("y")?, xyz("z")?]);
+                    let orthonormal = (axes.transpose() * axes - Matrix3::identity()).norm() < 1e-6
+                        && axes.determinant() > 0.0;
+                    if !orthonormal {
+                        bail!(
+                            "step {}: the {bone} axes are not a right-handed orthonormal frame",
+                            states[i].step
+                        );
+                    }
+                    pair[b] =
+                        BoneFrame::new(Point3::from(xyz("origin")?), Rotation3::from_matrix(&axes));
+                }
+                states[i].femur_frame = pair[0];
+                states[i].tibia_frame = pair[1];
+                seen[i] = true;
+            }
+            if let Some(i) = seen.iter().position(|s| !s) {
+                bail!("no row for step {}", states[i].step);
+            }
+            Ok(())
+        })()
+        .map_err(|e| e.in_file(&frames_path))?;
+
+        let (lig_path, ligs) = read(LIGAMENTS_FILE)?;
+        let mut names: Vec<String> = Vec::new();
+        (|| -> Result<()> {
+            let [step_col, name_col, len_col, strain_col, force_col] =
+                ["step", "ligament", "length_mm", "strain", "force_n"].map(|c| ligs.column(c));
+            let (step_col, name_col) = (step_col?, name_col?);
+            let (len_col, strain_col, force_col) = (len_col?, strain_col?, force_col?);
+            for row in 0..ligs.len() {
+                let name = ligs.text(row, name_col);
+                if !names.iter().any(|n| n == name) {
+                    names.push(name.to_string());
+                }
+            }
+            for s in &mut states {
+                s.ligaments = vec![LigamentSample::default(); names.len()];
+            }
+            let mut seen = vec![vec![false; names.len()]; states.len()];
+            for row in 0..ligs.len() {
+                let i = row_of(&ligs, row, step_col)?;
+                let k = names
+                    .iter()
+                    .position(|n| n == ligs.text(row, name_col))
+                    .expect("collected above");
+                if seen[i][k] {
+                    bail!("step {}: {} appears twice", states[i].step, names[k]);
+                }
+                seen[i][k] = true;
+                states[i].ligaments[k] = LigamentSample {
+                    length_mm: ligs.number(row, len_col)?,
+                    strain: ligs.number(row, strain_col)?,
+                    force_n: ligs.number(row, force_col)?,
+                };
+            }
+            for (i, row) in seen.iter().enumerate() {
+                if let Some(k) = row.iter().position(|s| !s) {
+                    bail!("step {}: no row for {}", states[i].step, names[k]);
+                }
+            }
+            Ok(())
+        })()
+        .map_err(|e| e.in_file(&lig_path))?;
+
+        let (contact_path, contact) = read(CONTACT_FILE)?;
+        (|| -> Result<()> {
+            let col = |c: &str| contact.column(c);
+            let (step_col, comp_col) = (col("step")?, col("compartment")?);
+            let (force_col, depth_col, area_col) = (
+                col("force_n")?,
+                col("max_penetration_mm")?,
+                col("area_mm2")?,
+            );
+            let cop_cols = [col("cop_x_mm")?, col("cop_y_mm")?, col("cop_z_mm")?];
+            for row in 0..contact.len() {
+                let i = row_of(&contact, row, step_col)?;
+                let compartment = contact.parsed(row, comp_col, "medial or lateral", |s| {
+                    [Compartment::Medial, Compartment::Lateral]
+                        .into_iter()
+                        .find(|c| c.name() == s)
+                })?;
+                let cop = cop_cols
+                    .iter()
+                    .map(|&c| contact.optional_number(row, c))
+                    .collect::<Result<Vec<_>>>()?;
+                let centre_of_pressure_mm = match cop[..] {
+                    [Some(x), Some(y), Some(z)] => Some(Point3::new(x, y, z)),
+                    [None, None, None] => None,
+                    _ => bail!("step {}: a partial centre of pressure", states[i].step),
+                };
+                states[i].contact[compartment.index()] = ContactSummary {
+                    force_n: contact.number(row, force_col)?,
+                    max_penetration_mm: contact.number(row, depth_col)?,
+                    area_mm2: contact.number(row, area_col)?,
+                    centre_of_pressure_mm,
+                };
+            }
+            Ok(())
+        })()
+        .map_err(|e| e.in_file(&contact_path))?;
+
+        if dir.join(LOADS_FILE).exists() {
+            let (loads_path, loads) = read(LOADS_FILE)?;
+            (|| -> Result<()> {
+                let step_col = loads.column("step")?;
+                let cols = [
+                    "force_x_n",
+                    "force_y_n",
+                    "force_z_n",
+                    "moment_x_nmm",
+                    "moment_y_nmm",
+                    "moment_z_nmm",
+                ]
+                .map(|c| loads.column(c));
+                let cols = cols.into_iter().collect::<Result<Vec<_>>>()?;
+                for row in 0..loads.len() {
+                    let i = row_of(&loads, row, step_col)?;
+                    let v = cols
+                        .iter()
+                        .map(|&c| loads.number(row, c))
+                        .collect::<Result<Vec<_>>>()?;
+                    states[i].load = ExternalLoad {
+                        force_n: Vector3::new(v[0], v[1], v[2]),
+                        moment_nmm: Vector3::new(v[3], v[4], v[5]),
+                    };
+                }
+                Ok(())
+            })()
+            .map_err(|e| e.in_file(&loads_path))?;
+        }
+
+        Ok(Trajectory {
+            side,
+            ligaments: names,
+            states,
+        })
+    }
+}
+
+/// The states of `kinematics.csv`, without frames, ligaments, contact or loads.
+fn parse_kinematics(t: &CsvTable) -> Result<Vec<State>> {
+    let col = |c: &str| t.column(c);
+    let cols = [
+        "flexion_deg",
+        "abduction_deg",
+        "external_rotation_deg",
+        "medial_lateral_mm",
+        "anterior_posterior_mm",
+        "superior_inferior_mm",
+        "q1_mm",
+        "q2_mm",
+        "q3_mm",
+        "residual_force_n",
+        "residual_moment_nmm",
+    ]
+    .map(col)
+    .into_iter()
+    .collect::<Result<Vec<_>>>()?;
+    let (step_col, cycle_col, phase_col) = (col("step")?, col("cycle")?, col("phase")?);
+    let (converged_col, iterations_col) = (col("converged")?, col("iterations")?);
+    (0..t.len())
+        .map(|row| {
+            let v = cols
+                .iter()
+                .map(|&c| t.number(row, c))
+                .collect::<Result<Vec<_>>>()?;
+            Ok(State {
+                step: t.integer(row, step_col)? as usize,
+                cycle: t.integer(row, cycle_col)? as u32,
+                phase: t.parsed(row, phase_col, "a phase", Phase::parse)?,
+                coordinates: JointCoordinates::from_deg(v[0], v[1], v[2], v[3], v[4], v[5]),
+                clinical: ClinicalTranslations {
+                    q1_mm: v[6],
+                    q2_mm: v[7],
+                    q3_mm: v[8],
+                },
+                femur_frame: BoneFrame::new(Point3::origin(), Rotation3::identity()),
+                tibia_frame: BoneFrame::new(Point3::origin(), Rotation3::identity()),
+                ligaments: Vec::new(),
+                contact: [ContactSummary::default(); 2],
+                penetration_mm: None,
+                load: ExternalLoad::default(),
+                converged: t.parsed(row, converged_col, "true or false", |s| s.parse().ok())?,
+                iterations: t.integer(row, iterations_col)? as u32,
+                residual_force_n: v[9],
+                residual_moment_nmm: v[10],
+            })
+        })
+        .collect()
+}
