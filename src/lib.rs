@@ -18,8 +18,10 @@ pub mod mechanics;
 pub mod mesh;
 pub mod model;
 pub mod output;
+pub mod protocol;
 #[cfg(feature = "gui")]
 pub mod render;
+pub mod solver;
 pub mod structures;
 pub mod table;
 pub mod trajectory;

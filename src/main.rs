@@ -55,6 +55,9 @@ enum Command {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// Solve a protocol's quasi-static equilibria and write kinematics.csv, frames.csv,
+    /// ligaments.csv, contact.csv, loads.csv and summary.json.
+    Simulate(SimulateArgs),
     /// Check mesh files (STL, OBJ, PLY): closed, manifold, outward-oriented.
     CheckMesh {
         #[arg(required = true)]
@@ -86,6 +89,34 @@ struct ImportArgs {
     landmarks: Option<PathBuf>,
 }
 
+#[derive(clap::Args)]
+struct SimulateArgs {
+    /// Model directory (default: import the embedded knee in memory).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// What to simulate.
+    #[arg(long, value_enum, default_value_t = ProtocolArg::PassiveFlexion)]
+    protocol: ProtocolArg,
+    /// Passive flexion: cycles from full extension to the maximum and back (paper §2.3.5).
+    #[arg(long, default_value_t = 4)]
+    cycles: u32,
+    /// Passive flexion: the maximum flexion, degrees.
+    #[arg(long, default_value_t = 112.0)]
+    max_flexion: f64,
+    /// Passive flexion: the flexion step, degrees.
+    #[arg(long, default_value_t = 1.0)]
+    step: f64,
+    /// Output directory.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ProtocolArg {
+    /// Four cycles 0 → 112° → 0 at 1° (paper §2.3.5).
+    PassiveFlexion,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum SideArg {
     Auto,
@@ -106,6 +137,7 @@ fn main() -> ExitCode {
             ranges,
             output,
         }) => validate(&reference, &simulated, &ranges, output.as_deref()),
+        Some(Command::Simulate(args)) => simulate(&args).map(|_| ()),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
     };
     match result {
@@ -117,19 +149,57 @@ fn main() -> ExitCode {
     }
 }
 
-/// The main job on the embedded knee.
+/// The main job on the embedded knee: import it, then run the paper's passive flexion.
 fn main_job() -> Result<()> {
-    let out = PathBuf::from("kneesim-out").join("model");
+    let root = PathBuf::from("kneesim-out");
+    let model_dir = root.join("model");
     let args = ImportArgs {
         segmentation: None,
-        output: out,
+        output: model_dir.clone(),
         labels: None,
         meshes: Vec::new(),
         side: SideArg::Auto,
         landmarks: None,
     };
     run_import(&args)?;
+    println!();
+    simulate(&SimulateArgs {
+        model: Some(model_dir),
+        protocol: ProtocolArg::PassiveFlexion,
+        cycles: 4,
+        max_flexion: 112.0,
+        step: 1.0,
+        output: root.join("passive-flexion"),
+    })?;
     Ok(())
+}
+
+fn simulate(args: &SimulateArgs) -> Result<kneesim::protocol::Simulation> {
+    let protocol = match args.protocol {
+        ProtocolArg::PassiveFlexion => kneesim::protocol::PassiveFlexion {
+            cycles: args.cycles,
+            max_flexion_deg: args.max_flexion,
+            step_deg: args.step,
+        },
+    };
+    // Arguments first: a typo should not wait for the import.
+    let steps = protocol.steps()?.len();
+    let model = load_model(args.model.as_deref())?;
+    let bar = progress_bar(steps as u64, "solving");
+    let options = kneesim::solver::SolverOptions::default();
+    let simulation = kneesim::protocol::passive_flexion(&model, &protocol, &options, |s| {
+        bar.set_message(format!("{:.0}°", s.flexion_deg()));
+        bar.inc(1);
+    })
+    .map_err(|e| match &args.model {
+        Some(dir) => e.in_file(dir),
+        None => e,
+    })?;
+    bar.finish_and_clear();
+    simulation.write_dir(&args.output)?;
+    print!("{}", simulation.report());
+    println!("written to {}", args.output.display());
+    Ok(simulation)
 }
 
 fn run_import(args: &ImportArgs) -> Result<ImportReport> {

@@ -178,6 +178,11 @@ fn write_frame(out: &mut String, f: &BoneFrame) {
     }
 }
 
+/// `x` with −0 written as 0 (a −0 flexion reads oddly in a table).
+fn z(x: f64) -> f64 {
+    x + 0.0
+}
+
 fn side_name(side: Side) -> &'static str {
     match side {
         Side::Right => "right",
@@ -201,15 +206,15 @@ impl Trajectory {
                 s.step,
                 s.cycle,
                 s.phase.name(),
-                c.flexion_deg(),
-                c.abduction_deg(),
-                c.external_rotation_deg(),
-                c.s1_mm,
-                c.s2_mm,
-                c.s3_mm,
-                s.clinical.q1_mm,
-                s.clinical.q2_mm,
-                s.clinical.q3_mm,
+                z(c.flexion_deg()),
+                z(c.abduction_deg()),
+                z(c.external_rotation_deg()),
+                z(c.s1_mm),
+                z(c.s2_mm),
+                z(c.s3_mm),
+                z(s.clinical.q1_mm),
+                z(s.clinical.q2_mm),
+                z(s.clinical.q3_mm),
                 s.converged,
                 s.iterations,
                 s.residual_force_n,
@@ -239,7 +244,7 @@ impl Trajectory {
                     out,
                     "{},{},{name},{},{},{}",
                     s.step,
-                    s.flexion_deg(),
+                    z(s.flexion_deg()),
                     l.length_mm,
                     l.strain,
                     l.force_n
@@ -262,7 +267,7 @@ impl Trajectory {
                     out,
                     "{},{},{},{},{},{},{cop}",
                     s.step,
-                    s.flexion_deg(),
+                    z(s.flexion_deg()),
                     compartment.name(),
                     c.force_n,
                     c.max_penetration_mm,
@@ -281,13 +286,13 @@ impl Trajectory {
                 out,
                 "{},{},{},{},{},{},{},{}",
                 s.step,
-                s.flexion_deg(),
-                f.x,
-                f.y,
-                f.z,
-                m.x,
-                m.y,
-                m.z
+                z(s.flexion_deg()),
+                z(f.x),
+                z(f.y),
+                z(f.z),
+                z(m.x),
+                z(m.y),
+                z(m.z)
             );
         }
         out

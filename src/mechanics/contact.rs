@@ -396,24 +396,13 @@ impl TibiofemoralContact {
         rates: [DepthRate; 2],
     ) -> Result<[PatchContact; 2]> {
         let [medial, lateral] = &mut self.plates;
-        Ok([
-            evaluate_patch(
-                &self.surface,
-                medial,
-                poses,
-                &self.params,
-                rates[0],
-                moment_about,
-            )?,
-            evaluate_patch(
-                &self.surface,
-                lateral,
-                poses,
-                &self.params,
-                rates[1],
-                moment_about,
-            )?,
-        ])
+        let (surface, params) = (&self.surface, &self.params);
+        // The compartments are independent: one per core.
+        let (m, l) = rayon::join(
+            || evaluate_patch(surface, medial, poses, params, rates[0], moment_about),
+            || evaluate_patch(surface, lateral, poses, params, rates[1], moment_about),
+        );
+        Ok([m?, l?])
     }
 }
 

@@ -14,15 +14,29 @@
 //! again in double precision on the triangle parry found. A warm start remembers, per plate
 //! vertex, the triangle hit last time and tests it first; a vertex outside the femoral mesh's
 //! bounds costs one box test.
+//!
+//! **Clearance culling**: a vertex found outside the femoral cartilage also gets its
+//! clearance, the Euclidean distance to the femoral surface (or to its bounds), and the point
+//! where it was measured. While the vertex stays within that distance of the point it cannot
+//! have crossed the (closed) surface, so it is still outside and its penetration is 0 without
+//! a ray cast. Solver iterations and 1° protocol steps move the plates by fractions of a
+//! millimetre, so most of the ~5 000 plate vertices are skipped; only those in or near the
+//! contact are cast. Exact, not an approximation: an outside vertex's ray always meets the
+//! surface from outside first (depth 0), an inside one's from inside. The clearance keeps a
+//! margin of [`CLEARANCE_MARGIN_MM`] for the single-precision hierarchy.
 
 use crate::mesh::TriMesh;
 use crate::{Error, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d::math::Vec3 as ParryVec3;
-use parry3d::query::{Ray, RayCast};
+use parry3d::query::{PointQuery, Ray, RayCast};
 
 /// No triangle remembered for a vertex.
 const NO_TRIANGLE: u32 = u32::MAX;
+
+/// Taken off every measured clearance: parry's hierarchy is single precision, its distances
+/// good to ~1e-5 mm at the centred coordinates, so 1e-3 mm is a wide margin.
+pub const CLEARANCE_MARGIN_MM: f64 = 1e-3;
 
 /// Check a mesh's numbers and indices.
 pub(super) fn check_mesh(mesh: &TriMesh, what: &str) -> Result<()> {
@@ -120,6 +134,23 @@ impl CartilageSurface {
         (0..3).all(|k| p[k] >= self.lo[k] - MARGIN_MM && p[k] <= self.hi[k] + MARGIN_MM)
     }
 
+    /// A lower bound on the distance from `p` to the surface, mm: to the bounds when `p` is
+    /// outside them, else to the nearest triangle (less the margin); 0 when unknown.
+    fn clearance_mm(&self, p: &Point3<f64>) -> f64 {
+        let outside_box =
+            Vector3::from_fn(|k, _| (self.lo[k] - p[k]).max(p[k] - self.hi[k]).max(0.0));
+        let d = if outside_box != Vector3::zeros() {
+            outside_box.norm()
+        } else {
+            f64::from(
+                self.bvh
+                    .distance_to_local_point(to_parry(&(p.coords - self.centre)), false),
+            )
+        };
+        let d = d - CLEARANCE_MARGIN_MM;
+        if d.is_finite() && d > 0.0 { d } else { 0.0 }
+    }
+
     /// Distance from `p` along the unit vector `dir` to the surface when `p` is inside it
     /// (see the module docs), at most `max_mm`; `None` when outside or farther. `hint` is the
     /// triangle found last time for this point, tried first and then updated.
@@ -202,6 +233,10 @@ pub struct CartilagePlate {
     vertex_areas_mm2: Vec<f64>,
     thickness_mm: f64,
     hints: Vec<u32>,
+    /// Per vertex: its clearance (0: none known) and where, in the femur's frame, it was
+    /// measured (module docs).
+    clearance_mm: Vec<f64>,
+    clearance_at: Vec<Point3<f64>>,
     previous_max_depth_mm: Option<f64>,
 }
 
@@ -224,12 +259,16 @@ impl CartilagePlate {
             }
         }
         let hints = vec![NO_TRIANGLE; mesh.vertices.len()];
+        let clearance_mm = vec![0.0; mesh.vertices.len()];
+        let clearance_at = vec![Point3::origin(); mesh.vertices.len()];
         Ok(CartilagePlate {
             mesh,
             normals,
             vertex_areas_mm2,
             thickness_mm,
             hints,
+            clearance_mm,
+            clearance_at,
             previous_max_depth_mm: None,
         })
     }
@@ -262,9 +301,11 @@ impl CartilagePlate {
         self.previous_max_depth_mm = Some(depth);
     }
 
-    /// Forget the warm start and the previous depth (e.g. after a jump in pose).
+    /// Forget the warm start, the clearances and the previous depth (e.g. after a jump in
+    /// pose; the results do not depend on it).
     pub fn reset(&mut self) {
         self.hints.fill(NO_TRIANGLE);
+        self.clearance_mm.fill(0.0);
         self.previous_max_depth_mm = None;
     }
 
@@ -283,9 +324,21 @@ impl CartilagePlate {
                 continue;
             }
             let p = tibia_in_femur * self.mesh.vertices[i];
+            let clearance = self.clearance_mm[i];
+            if clearance > 0.0 && (p - self.clearance_at[i]).norm_squared() < clearance * clearance
+            {
+                continue;
+            }
             let dir = -(tibia_in_femur.rotation * n);
-            if let Some(d) = surface.depth_inside(&p, &dir, max_mm, &mut self.hints[i]) {
-                *depth = d;
+            match surface.depth_inside(&p, &dir, max_mm, &mut self.hints[i]) {
+                Some(d) => {
+                    *depth = d;
+                    self.clearance_mm[i] = 0.0;
+                }
+                None => {
+                    self.clearance_mm[i] = surface.clearance_mm(&p);
+                    self.clearance_at[i] = p;
+                }
             }
         }
         depths

@@ -1,0 +1,338 @@
+//! Protocols: sequences of commanded flexion angles and loads, solved one after the other
+//! with warm starts (continuation), producing a [`Trajectory`].
+
+use crate::analysis::kinematics_csv::Phase;
+use crate::model::KneeModel;
+use crate::solver::{Equilibrium, Free, KneeSystem, SolverOptions};
+use crate::trajectory::{ExternalLoad, State, Trajectory};
+use crate::{Result, bail};
+use serde::Serialize;
+use std::time::Instant;
+
+/// One commanded step of a protocol.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProtocolStep {
+    pub flexion_deg: f64,
+    pub cycle: u32,
+    pub phase: Phase,
+    pub load: ExternalLoad,
+}
+
+/// The paper's passive flexion (§2.3.5): `cycles` times from full extension to
+/// `max_flexion_deg` and back, every `step_deg`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PassiveFlexion {
+    pub cycles: u32,
+    pub max_flexion_deg: f64,
+    pub step_deg: f64,
+}
+
+impl Default for PassiveFlexion {
+    /// Four cycles of 0 → 112° → 0 at 1° (the cadaver data of paper §2.3.5 reach 112°).
+    fn default() -> Self {
+        PassiveFlexion {
+            cycles: 4,
+            max_flexion_deg: 112.0,
+            step_deg: 1.0,
+        }
+    }
+}
+
+impl PassiveFlexion {
+    /// The steps: each cycle flexes from 0 to the maximum (both included) and extends back to
+    /// one step above 0, and the last cycle ends at 0.
+    pub fn steps(&self) -> Result<Vec<ProtocolStep>> {
+        if self.cycles == 0 {
+            bail!("passive flexion: at least one cycle");
+        }
+        if !(self.max_flexion_deg.is_finite()
+            && self.max_flexion_deg > 0.0
+            && self.max_flexion_deg <= 160.0)
+        {
+            bail!(
+                "passive flexion: the maximum flexion must be in (0°, 160°], got {}",
+                self.max_flexion_deg
+            );
+        }
+        if !(self.step_deg.is_finite()
+            && self.step_deg > 0.0
+            && self.step_deg <= self.max_flexion_deg)
+        {
+            bail!(
+                "passive flexion: the step must be in (0°, maximum], got {}",
+                self.step_deg
+            );
+        }
+        let n = (self.max_flexion_deg / self.step_deg).round() as usize;
+        let angle = |i: usize| (i as f64 * self.step_deg).min(self.max_flexion_deg);
+        let mut steps = Vec::new();
+        for cycle in 1..=self.cycles {
+            let step = |flexion_deg, phase| ProtocolStep {
+                flexion_deg,
+                cycle,
+                phase,
+                load: ExternalLoad::default(),
+            };
+            if cycle == 1 {
+                steps.push(step(0.0, Phase::Flexing));
+            }
+            for i in 1..=n {
+                steps.push(step(angle(i), Phase::Flexing));
+            }
+            let last = if cycle == self.cycles { 0 } else { 1 };
+            for i in (last..n).rev() {
+                steps.push(step(angle(i), Phase::Extending));
+            }
+            if cycle < self.cycles {
+                // The next cycle starts from full extension.
+                steps.push(ProtocolStep {
+                    flexion_deg: 0.0,
+                    cycle: cycle + 1,
+                    phase: Phase::Flexing,
+                    load: ExternalLoad::default(),
+                });
+            }
+        }
+        Ok(steps)
+    }
+}
+
+/// How a protocol run went.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RunStatistics {
+    pub steps: usize,
+    pub converged: usize,
+    /// Step numbers that did not converge.
+    pub not_converged: Vec<usize>,
+    pub iterations_total: u64,
+    pub iterations_max: u32,
+    pub evaluations_total: u64,
+    pub initial_iterations: u32,
+    pub initial_converged: bool,
+    pub setup_s: f64,
+    pub solve_s: f64,
+}
+
+/// Solve `steps` in order from the relaxed full-extension equilibrium (paper §2.3.3), each
+/// warm-started by extrapolating the last two solutions in the commanded flexion. `on_state`
+/// sees every state as it is solved (progress bars, the viewer).
+pub fn run(
+    system: &mut KneeSystem,
+    steps: &[ProtocolStep],
+    options: &SolverOptions,
+    mut on_state: impl FnMut(&State),
+) -> Result<(Trajectory, RunStatistics)> {
+    let setup = Instant::now();
+    let initial = system.initialise(options)?;
+    let mut stats = RunStatistics {
+        steps: steps.len(),
+        initial_iterations: initial.iterations,
+        initial_converged: initial.converged,
+        setup_s: setup.elapsed().as_secs_f64(),
+        ..Default::default()
+    };
+    let solve = Instant::now();
+    // (flexion rad, free coordinates) of the last two solved steps.
+    let mut history: Vec<(f64, Free)> = vec![(0.0, initial.evaluation.free)];
+    let mut states = Vec::with_capacity(steps.len());
+    for (i, step) in steps.iter().enumerate() {
+        let flexion = step.flexion_deg.to_radians();
+        let guess = match history[..] {
+            [.., (f0, x0), (f1, x1)] if (f1 - f0).abs() > 1e-12 => {
+                x1 + (x1 - x0) * ((flexion - f1) / (f1 - f0))
+            }
+            [.., (_, x1)] => x1,
+            [] => unreachable!("history starts with the initial state"),
+        };
+        let mut eq = system.solve(flexion, &guess, &step.load, options)?;
+        if !eq.converged {
+            // The extrapolation may overshoot at a turn or a contact change: retry from the
+            // last solution.
+            let last = history.last().expect("non-empty").1;
+            let retry = system.solve(flexion, &last, &step.load, options)?;
+            if retry.converged || retry.residual_force_n < eq.residual_force_n {
+                eq = Equilibrium {
+                    iterations: eq.iterations + retry.iterations,
+                    evaluations: eq.evaluations + retry.evaluations,
+                    ..retry
+                };
+            }
+        }
+        stats.iterations_total += u64::from(eq.iterations);
+        stats.iterations_max = stats.iterations_max.max(eq.iterations);
+        stats.evaluations_total += u64::from(eq.evaluations);
+        let mut state = system.state(&eq, &step.load)?;
+        state.step = i;
+        state.cycle = step.cycle;
+        state.phase = step.phase;
+        if eq.converged {
+            stats.converged += 1;
+            history.push((flexion, eq.evaluation.free));
+            if history.len() > 2 {
+                history.remove(0);
+            }
+        } else {
+            stats.not_converged.push(i);
+        }
+        on_state(&state);
+        states.push(state);
+    }
+    stats.solve_s = solve.elapsed().as_secs_f64();
+    let trajectory = Trajectory {
+        side: system.side,
+        ligaments: system.ligaments.iter().map(|l| l.name.clone()).collect(),
+        states,
+    };
+    Ok((trajectory, stats))
+}
+
+/// A finished protocol run.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    pub trajectory: Trajectory,
+    pub statistics: RunStatistics,
+    /// What goes into `summary.json`.
+    pub summary: serde_json::Value,
+}
+
+impl Simulation {
+    /// Write the simulation output directory (see [`crate::trajectory`]).
+    pub fn write_dir(&self, dir: &std::path::Path) -> Result<()> {
+        self.trajectory.write_dir(dir, &self.summary)
+    }
+
+    /// A short report: the first cycle every 10°, then the solver's statistics.
+    pub fn report(&self) -> String {
+        use std::fmt::Write as _;
+        let mut out = String::new();
+        let _ = writeln!(
+            out,
+            "{:>11} {:>13} {:>21} {:>17} {:>21} {:>20}  taut ligaments (N)",
+            "flexion_deg",
+            "abduction_deg",
+            "external_rotation_deg",
+            "medial_lateral_mm",
+            "anterior_posterior_mm",
+            "superior_inferior_mm"
+        );
+        let mut next = 0.0;
+        for s in self
+            .trajectory
+            .states
+            .iter()
+            .filter(|s| s.cycle == 1 && s.phase == Phase::Flexing)
+        {
+            if s.flexion_deg() + 1e-9 < next {
+                continue;
+            }
+            next = ((s.flexion_deg() / 10.0).round() + 1.0) * 10.0;
+            let c = &s.coordinates;
+            let mut taut: Vec<(f64, &str)> = self
+                .trajectory
+                .ligaments
+                .iter()
+                .zip(&s.ligaments)
+                .filter(|(_, l)| l.force_n >= 1.0)
+                .map(|(n, l)| (l.force_n, n.as_str()))
+                .collect();
+            taut.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let taut: Vec<String> = taut.iter().map(|(f, n)| format!("{n} {f:.0}")).collect();
+            let _ = writeln!(
+                out,
+                "{:>11.1} {:>13.2} {:>21.2} {:>17.2} {:>21.2} {:>20.2}  {}{}",
+                c.flexion_deg(),
+                c.abduction_deg(),
+                c.external_rotation_deg(),
+                c.s1_mm,
+                c.s2_mm,
+                c.s3_mm,
+                taut.join(", "),
+                if s.converged { "" } else { "  (not converged)" }
+            );
+        }
+        let st = &self.statistics;
+        let _ = writeln!(
+            out,
+            "{} steps, {} converged, {:.1} iterations per step (max {}), {:.2} s",
+            st.steps,
+            st.converged,
+            st.iterations_total as f64 / st.steps.max(1) as f64,
+            st.iterations_max,
+            st.setup_s + st.solve_s
+        );
+        if !st.not_converged.is_empty() {
+            let _ = writeln!(
+                out,
+                "not converged (residual in kinematics.csv): steps {:?}",
+                st.not_converged
+            );
+        }
+        out
+    }
+}
+
+/// Build the solver for `model` and run passive flexion on it.
+pub fn passive_flexion(
+    model: &KneeModel,
+    protocol: &PassiveFlexion,
+    options: &SolverOptions,
+    on_state: impl FnMut(&State),
+) -> Result<Simulation> {
+    let steps = protocol.steps()?;
+    let mut system = KneeSystem::new(model)?;
+    let (trajectory, statistics) = run(&mut system, &steps, options, on_state)?;
+    let summary = summary_json(
+        &model.file.name,
+        "passive-flexion",
+        protocol,
+        &system,
+        options,
+        &statistics,
+    );
+    Ok(Simulation {
+        trajectory,
+        statistics,
+        summary,
+    })
+}
+
+/// The `summary.json` of a run: the model, the parameters the solver used (slack lengths
+/// included), the solver's statistics and timings.
+pub fn summary_json(
+    model_name: &str,
+    protocol_name: &str,
+    protocol: &impl Serialize,
+    system: &KneeSystem,
+    options: &SolverOptions,
+    stats: &RunStatistics,
+) -> serde_json::Value {
+    let ligaments: Vec<serde_json::Value> = system
+        .ligaments
+        .iter()
+        .map(|l| {
+            serde_json::json!({
+                "name": l.name,
+                "enabled": l.enabled,
+                "stiffness_n_per_strain": l.stiffness_n_per_strain,
+                "reference_strain": l.reference_strain,
+                "transition_strain": l.transition_strain,
+                "slack_length_mm": l.params.map(|p| p.slack_mm),
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "kneesim_version": env!("CARGO_PKG_VERSION"),
+        "model": model_name,
+        "protocol": { "name": protocol_name, "settings": protocol },
+        "parameters": {
+            "ligaments": ligaments,
+            "contact": system.contact().parameters(),
+            "solver": {
+                "force_tolerance_n": options.force_tolerance_n,
+                "moment_tolerance_nmm": options.moment_tolerance_nmm,
+                "max_iterations": options.max_iterations,
+            },
+        },
+        "solver": stats,
+    })
+}

@@ -1,0 +1,685 @@
+//! Quasi-static equilibrium of the tibiofemoral joint (paper §2.3.3–2.3.5, Figure 5b).
+//!
+//! **Kinematics** ("hinged femur – perpendicular moving tibia"): the femur turns about its
+//! own X axis through its origin, as imaged, by the commanded flexion (measured from the MRI
+//! posture, so the MRI pose is the identity); the tibia is placed by the five other Grood &
+//! Suntay coordinates x = (abduction, external rotation, S1, S2, S3) relative to the femur
+//! ([`crate::anatomy::jcs::tibia_body_pose`]). The unknowns are those five.
+//!
+//! **Equations**: the generalised forces Q_j = F·v_j + M·ω_j vanish, with (F, M) the wrench
+//! on the tibia (ligaments, cartilage contact, external load; M about the tibial origin c)
+//! and (v_j, ω_j) the velocity of c and the angular velocity of the tibia per unit x_j. For
+//! ligaments and the elastic foundation Q = −∂Π/∂x, Π = Σ U_ligament + Σ U_contact; the
+//! impact law applies its force at the centre of pressure, which is continuous in x where
+//! the energy gradient (at the deepest vertex) is not, so the solver drives Q to zero and
+//! uses a residual norm, not Π, as its merit function.
+//!
+//! **Method**: Newton steps with the analytic stiffness K = Jᵀ K_w J (each point force's
+//! 3×3 stiffness carried to the tibia's twist, plus the geometric terms of rotating levers
+//! and follower loads), capped in size and backtracked on the merit
+//! φ = Σ (Q_rot/tol_M)² + Σ (Q_trans/tol_F)²; when that fails, Levenberg–Marquardt steps
+//! with the Jacobian of Q by finite differences. Converged when |F| ≤ tol_F (0.01 N) and the
+//! two generalised moments' norm ≤ tol_M (1 N·mm); otherwise the step is reported as not
+//! converged with its residual.
+
+use crate::anatomy::jcs::{self, ClinicalTranslations, JointCoordinates};
+use crate::mechanics::contact::{
+    BodyPoses, Compartment, DepthRate, PatchContact, TibiofemoralContact,
+};
+use crate::mechanics::ligament::{self, LigamentParameters, LigamentState};
+use crate::model::{Body, ContactLaw, KneeModel, Side};
+use crate::trajectory::{ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State};
+use crate::{Error, Result, bail};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix5, Matrix6, Point3, SMatrix, Translation3, UnitQuaternion, Vector3,
+    Vector5, Vector6,
+};
+
+/// The five free coordinates: abduction (rad), external rotation (rad), S1, S2, S3 (mm).
+pub type Free = Vector5<f64>;
+
+/// Tolerances and limits of the equilibrium solver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverOptions {
+    /// Converged when the net force on the tibia is at most this, N (issue: 0.01 N).
+    pub force_tolerance_n: f64,
+    /// ... and the generalised moments about the floating and tibial axes at most this, N·mm.
+    pub moment_tolerance_nmm: f64,
+    pub max_iterations: u32,
+    /// Largest rotation of one Newton step, rad; keeps steps inside the contact's reach.
+    pub max_rotation_step_rad: f64,
+    /// Largest translation of one Newton step, mm.
+    pub max_translation_step_mm: f64,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        SolverOptions {
+            force_tolerance_n: 0.01,
+            moment_tolerance_nmm: 1.0,
+            max_iterations: 60,
+            max_rotation_step_rad: 2f64.to_radians(),
+            max_translation_step_mm: 1.0,
+        }
+    }
+}
+
+/// One ligament of the solver: a straight bundle from a femoral to a tibial (or fibular)
+/// attachment, in model coordinates (the MRI pose).
+#[derive(Debug, Clone)]
+pub struct SolverLigament {
+    pub name: String,
+    pub femur_point_mm: Point3<f64>,
+    pub tibia_point_mm: Point3<f64>,
+    pub reference_strain: f64,
+    pub stiffness_n_per_strain: f64,
+    pub transition_strain: f64,
+    /// Slack length L0 once [`KneeSystem::set_slack_lengths`] has run, mm.
+    pub params: Option<LigamentParameters>,
+    /// A disabled ligament carries no force (rupture, or hidden from the mechanics).
+    pub enabled: bool,
+}
+
+/// The model as the solver sees it: frames, ligaments and contact.
+#[derive(Debug)]
+pub struct KneeSystem {
+    pub side: Side,
+    pub frames: ModelFrames,
+    pub ligaments: Vec<SolverLigament>,
+    contact: TibiofemoralContact,
+    /// Flexion of the MRI posture, rad: the femur's hinge angle is measured from it.
+    mri_flexion: f64,
+    /// The free coordinates at the MRI posture.
+    mri_free: Free,
+    /// The Jacobian of the scaled residual at the last solution, for the next solve.
+    jacobian: Option<Matrix5<f64>>,
+}
+
+/// Everything known at one evaluation of the system.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    pub flexion: f64,
+    pub free: Free,
+    pub poses: BodyPoses,
+    /// Generalised forces Q (N·mm per rad for the angles, N for the translations).
+    pub generalised: Free,
+    /// K ≈ −∂Q/∂x.
+    pub stiffness: Matrix5<f64>,
+    /// Net force on the tibia, N (world).
+    pub force_n: Vector3<f64>,
+    /// Net moment on the tibia about its origin, N·mm (world).
+    pub moment_nmm: Vector3<f64>,
+    pub ligaments: Vec<Option<LigamentState>>,
+    pub contact: [PatchContact; 2],
+    /// Σ U_ligament + Σ U_contact, N·mm.
+    pub energy_nmm: f64,
+}
+
+/// The outcome of one equilibrium solve.
+#[derive(Debug, Clone)]
+pub struct Equilibrium {
+    pub evaluation: Evaluation,
+    pub converged: bool,
+    pub iterations: u32,
+    /// Contact evaluations spent.
+    pub evaluations: u32,
+    pub residual_force_n: f64,
+    pub residual_moment_nmm: f64,
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    v.cross_matrix()
+}
+
+/// The 3×6 map from the tibia's twist (velocity of c, angular velocity) to the velocity of a
+/// point at r from c: v − [r×] ω.
+fn point_map(r: &Vector3<f64>) -> SMatrix<f64, 3, 6> {
+    let mut a = SMatrix::<f64, 3, 6>::zeros();
+    a.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&Matrix3::identity());
+    a.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(r)));
+    a
+}
+
+/// Accumulates the wrench on the tibia about c and its stiffness K_w = −∂w/∂(v, ω).
+struct WrenchSum {
+    c: Point3<f64>,
+    force: Vector3<f64>,
+    moment: Vector3<f64>,
+    stiffness: Matrix6<f64>,
+}
+
+impl WrenchSum {
+    fn new(c: Point3<f64>) -> Self {
+        WrenchSum {
+            c,
+            force: Vector3::zeros(),
+            moment: Vector3::zeros(),
+            stiffness: Matrix6::zeros(),
+        }
+    }
+
+    /// A force f at point p whose 3×3 stiffness is k (df = −k dp).
+    fn point_force(&mut self, p: &Point3<f64>, f: &Vector3<f64>, k: &Matrix3<f64>) {
+        let r = p - self.c;
+        self.force += f;
+        self.moment += r.cross(f);
+        let a = point_map(&r);
+        self.stiffness += a.transpose() * k * a;
+        // The lever r turns with the tibia: dM = (ω × r) × f = [f×][r×] ω.
+        let geometric = skew(f) * skew(&r);
+        let mut block = self.stiffness.fixed_view_mut::<3, 3>(3, 3);
+        block -= geometric;
+    }
+
+    /// A force and moment fixed in the tibia (follower load): they turn with it.
+    fn follower(&mut self, f: &Vector3<f64>, m: &Vector3<f64>) {
+        self.force += f;
+        self.moment += m;
+        // d(F) = ω × F = −[F×] ω, likewise for M.
+        let mut top = self.stiffness.fixed_view_mut::<3, 3>(0, 3);
+        top += skew(f);
+        let mut bottom = self.stiffness.fixed_view_mut::<3, 3>(3, 3);
+        bottom += skew(m);
+    }
+
+    fn wrench(&self) -> Vector6<f64> {
+        Vector6::new(
+            self.force.x,
+            self.force.y,
+            self.force.z,
+            self.moment.x,
+            self.moment.y,
+            self.moment.z,
+        )
+    }
+}
+
+fn coordinates(flexion: f64, x: &Free) -> JointCoordinates {
+    JointCoordinates {
+        flexion,
+        abduction: x[0],
+        external_rotation: x[1],
+        s1_mm: x[2],
+        s2_mm: x[3],
+        s3_mm: x[4],
+    }
+}
+
+fn free_of(c: &JointCoordinates) -> Free {
+    Free::new(c.abduction, c.external_rotation, c.s1_mm, c.s2_mm, c.s3_mm)
+}
+
+impl KneeSystem {
+    /// The solver's view of `model`: straight two-point ligaments (femur to tibia or fibula),
+    /// the model's contact, slack lengths not yet set.
+    pub fn new(model: &KneeModel) -> Result<Self> {
+        let frames = ModelFrames::of(model)?;
+        let mut ligaments = Vec::new();
+        for l in &model.file.ligaments {
+            let [first, last] = &l.path[..] else {
+                bail!(
+                    "ligament '{}': the solver supports straight two-point paths, this one has {} points",
+                    l.name,
+                    l.path.len()
+                );
+            };
+            let (femoral, tibial) = match (first.body, last.body) {
+                (Body::Femur, Body::Tibia | Body::Fibula) => (first, last),
+                (Body::Tibia | Body::Fibula, Body::Femur) => (last, first),
+                _ => bail!(
+                    "ligament '{}': it must join the femur to the tibia or fibula",
+                    l.name
+                ),
+            };
+            let values = [
+                l.reference_strain,
+                l.stiffness_n_per_strain,
+                l.transition_strain,
+            ];
+            if !values.iter().all(|v| v.is_finite())
+                || !femoral
+                    .position_mm
+                    .iter()
+                    .chain(&tibial.position_mm)
+                    .all(|v| v.is_finite())
+            {
+                bail!(
+                    "ligament '{}': a parameter or an attachment is not finite",
+                    l.name
+                );
+            }
+            ligaments.push(SolverLigament {
+                name: l.name.clone(),
+                femur_point_mm: Point3::from(femoral.position_mm),
+                tibia_point_mm: Point3::from(tibial.position_mm),
+                reference_strain: l.reference_strain,
+                stiffness_n_per_strain: l.stiffness_n_per_strain,
+                transition_strain: l.transition_strain,
+                params: None,
+                enabled: l.enabled,
+            });
+        }
+        let contact = TibiofemoralContact::from_model(model)?;
+        let mri = jcs::joint_coordinates(&frames.femur, &frames.tibia, model.file.side)?;
+        Ok(KneeSystem {
+            side: model.file.side,
+            frames,
+            ligaments,
+            contact,
+            mri_flexion: mri.flexion,
+            mri_free: free_of(&mri),
+            jacobian: None,
+        })
+    }
+
+    pub fn contact(&self) -> &TibiofemoralContact {
+        &self.contact
+    }
+
+    /// The joint coordinates of the MRI posture.
+    pub fn mri_coordinates(&self) -> JointCoordinates {
+        coordinates(self.mri_flexion, &self.mri_free)
+    }
+
+    /// The femur's pose at `flexion` (rad): turned about its imaged X axis through its imaged
+    /// origin by the flexion beyond the MRI posture (paper Figure 5b).
+    pub fn femur_pose(&self, flexion: f64) -> Isometry3<f64> {
+        let f = &self.frames.femur;
+        // Flexion turns the tibia about −X_F relative to the femur (jcs table); a femur hinged
+        // to the ground turns about +X_F instead, which leaves the tibia where it hangs.
+        let turn = UnitQuaternion::from_axis_angle(
+            &nalgebra::Unit::new_normalize(f.axis_x()),
+            flexion - self.mri_flexion,
+        );
+        Translation3::from(f.origin.coords) * turn * Translation3::from(-f.origin.coords)
+    }
+
+    /// Both bodies' poses at `flexion` and free coordinates `x`.
+    pub fn poses(&self, flexion: f64, x: &Free) -> BodyPoses {
+        let femur = self.femur_pose(flexion);
+        let tibia = jcs::tibia_body_pose(
+            &femur,
+            &self.frames.femur,
+            &self.frames.tibia,
+            &coordinates(flexion, x),
+            self.side,
+        );
+        BodyPoses { femur, tibia }
+    }
+
+    /// Set every ligament's slack length from its length at `flexion` with free coordinates
+    /// `x` (the full-extension posture, paper §2.3.3 and Eq. 3: L0 = L_e / (1 + ε_ref)).
+    pub fn set_slack_lengths(&mut self, flexion: f64, x: &Free) -> Result<()> {
+        let poses = self.poses(flexion, x);
+        for l in &mut self.ligaments {
+            let length = (poses.tibia * l.tibia_point_mm - poses.femur * l.femur_point_mm).norm();
+            let with_name = |e: Error| Error::invalid(format!("ligament '{}': {e}", l.name));
+            let slack = ligament::slack_length_mm(length, l.reference_strain).map_err(with_name)?;
+            l.params = Some(
+                LigamentParameters::new(slack, l.stiffness_n_per_strain, l.transition_strain)
+                    .map_err(with_name)?,
+            );
+        }
+        Ok(())
+    }
+
+    /// The twist columns J (velocity of the tibial origin c, angular velocity) per unit x_j,
+    /// by central differences of the exact pose map (no mechanics involved).
+    fn twist_jacobian(&self, flexion: f64, x: &Free) -> SMatrix<f64, 6, 5> {
+        let c_local = self.frames.tibia.origin;
+        let mut j = SMatrix::<f64, 6, 5>::zeros();
+        for k in 0..5 {
+            // 1e-6 rad or mm: the pose map is smooth, so the error is ~1e-12 relative.
+            let h = 1e-6;
+            let mut plus = *x;
+            plus[k] += h;
+            let mut minus = *x;
+            minus[k] -= h;
+            let tp = self.poses(flexion, &plus).tibia;
+            let tm = self.poses(flexion, &minus).tibia;
+            let v = (tp * c_local - tm * c_local) / (2.0 * h);
+            let w = (tp.rotation * tm.rotation.inverse()).scaled_axis() / (2.0 * h);
+            j.fixed_view_mut::<3, 1>(0, k).copy_from(&v);
+            j.fixed_view_mut::<3, 1>(3, k).copy_from(&w);
+        }
+        j
+    }
+
+    /// Ligament states at the given poses (None for a disabled ligament).
+    pub fn ligament_states(&self, poses: &BodyPoses) -> Result<Vec<Option<LigamentState>>> {
+        self.ligaments
+            .iter()
+            .map(|l| {
+                let params = l.params.ok_or_else(|| {
+                    Error::invalid("slack lengths are not set (call set_slack_lengths)")
+                })?;
+                if !l.enabled {
+                    return Ok(None);
+                }
+                let path = [
+                    poses.femur * l.femur_point_mm,
+                    poses.tibia * l.tibia_point_mm,
+                ];
+                ligament::ligament_state(&path, &params).map(Some)
+            })
+            .collect()
+    }
+
+    /// Forces, stiffness and energy at `flexion` (rad) and `x`, with `load` on the tibia.
+    pub fn evaluate(&mut self, flexion: f64, x: &Free, load: &ExternalLoad) -> Result<Evaluation> {
+        if !flexion.is_finite() || !x.iter().all(|v| v.is_finite()) {
+            bail!("solver: the joint coordinates are not finite");
+        }
+        let poses = self.poses(flexion, x);
+        let c = poses.tibia * self.frames.tibia.origin;
+        let mut sum = WrenchSum::new(c);
+        let mut energy = 0.0;
+
+        let mut states = Vec::with_capacity(self.ligaments.len());
+        for l in &self.ligaments {
+            let params = l.params.ok_or_else(|| {
+                Error::invalid("slack lengths are not set (call set_slack_lengths)")
+            })?;
+            if !l.enabled {
+                states.push(None);
+                continue;
+            }
+            let a = poses.femur * l.femur_point_mm;
+            let b = poses.tibia * l.tibia_point_mm;
+            let s = ligament::straight_ligament(&a, &b, &params)?;
+            sum.point_force(&b, &s.force_on_last_n, &s.stiffness_n_per_mm);
+            energy += s.state.energy_nmm;
+            states.push(Some(s.state));
+        }
+
+        let contact = self.contact.evaluate(&poses, &c, [DepthRate::Static; 2])?;
+        let params = self.contact.parameters().clone();
+        for compartment in [Compartment::Medial, Compartment::Lateral] {
+            let patch = &contact[compartment.index()];
+            energy += patch.energy_nmm;
+            let Some(cop) = patch.centre_of_pressure_mm else {
+                continue;
+            };
+            match params.law {
+                ContactLaw::Impact => {
+                    let magnitude = patch.force_on_tibia_n.norm();
+                    let n = patch.force_on_tibia_n / magnitude.max(f64::MIN_POSITIVE);
+                    // dF/dδ of F = k δ^p (paper Eq. 4), along the patch normal.
+                    let d = patch.max_penetration_mm;
+                    let slope = params.exponent
+                        * params.stiffness_n_per_mm_p
+                        * d.powf(params.exponent - 1.0);
+                    let k = slope * n * n.transpose();
+                    // The patch force's moment about c is reported exactly by the contact;
+                    // add the force at the centre of pressure with its stiffness.
+                    sum.point_force(&cop, &patch.force_on_tibia_n, &k);
+                }
+                ContactLaw::ElasticFoundation => {
+                    // Per vertex: P_i A_i along its normal, stiffness (K/h) A_i n nᵀ.
+                    let plate = self.contact.plate(compartment);
+                    let k_over_h = crate::mechanics::contact::foundation_modulus_mpa(&params)
+                        / plate.thickness_mm();
+                    let (normals, areas, vertices) = (
+                        plate.vertex_normals(),
+                        plate.vertex_areas_mm2(),
+                        &plate.mesh().vertices,
+                    );
+                    for (i, &d) in patch
+                        .penetration_mm
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, d)| **d > 0.0)
+                    {
+                        let n = -(poses.tibia.rotation * normals[i]);
+                        let stiff = k_over_h * areas[i];
+                        let f = stiff * d * n;
+                        sum.point_force(
+                            &(poses.tibia * vertices[i]),
+                            &f,
+                            &(stiff * n * n.transpose()),
+                        );
+                    }
+                }
+            }
+        }
+
+        if !load.is_zero() {
+            let r = poses.tibia.rotation * self.frames.tibia.rotation;
+            sum.follower(&(r * load.force_n), &(r * load.moment_nmm));
+        }
+
+        let j = self.twist_jacobian(flexion, x);
+        let generalised = j.transpose() * sum.wrench();
+        let stiffness = j.transpose() * sum.stiffness * j;
+        Ok(Evaluation {
+            flexion,
+            free: *x,
+            poses,
+            generalised,
+            stiffness,
+            force_n: sum.force,
+            moment_nmm: sum.moment,
+            ligaments: states,
+            contact,
+            energy_nmm: energy,
+        })
+    }
+
+    /// The residual norms of an evaluation: |F| (N) and |(Q_abduction, Q_rotation)| (N·mm).
+    pub fn residuals(e: &Evaluation) -> (f64, f64) {
+        (e.force_n.norm(), e.generalised.fixed_rows::<2>(0).norm())
+    }
+
+    /// The equilibrium at `flexion` (rad) from the starting guess `start`.
+    ///
+    /// Quasi-Newton on the scaled residual r = S Q (S: 1/tol_M for the two moments, 1/tol_F
+    /// for the three forces): steps −J⁻¹ r with J the Jacobian of r, measured by forward
+    /// differences and then kept up to date by Broyden's update (Broyden 1965; Nocedal &
+    /// Wright 2006, §11.1), so that a warm-started step costs one evaluation per iteration.
+    /// J is carried over from the previous solve (it changes slowly along a protocol). A step
+    /// that does not lower φ = |r|² triggers a fresh J and then Levenberg–Marquardt steps
+    /// (Marquardt 1963), which descend on φ whatever the contact does.
+    pub fn solve(
+        &mut self,
+        flexion: f64,
+        start: &Free,
+        load: &ExternalLoad,
+        options: &SolverOptions,
+    ) -> Result<Equilibrium> {
+        let (tf, tm) = (options.force_tolerance_n, options.moment_tolerance_nmm);
+        let scale = Free::new(1.0 / tm, 1.0 / tm, 1.0 / tf, 1.0 / tf, 1.0 / tf);
+        let residual = |e: &Evaluation| e.generalised.component_mul(&scale);
+        let mut evaluations = 1;
+        let mut current = self.evaluate(flexion, start, load)?;
+        let mut iterations = 0;
+        let mut jacobian = self.jacobian.take();
+        let mut fresh = false;
+        let finish = |current: Evaluation, converged, iterations, evaluations| {
+            let (rf, rm) = Self::residuals(&current);
+            Equilibrium {
+                evaluation: current,
+                converged,
+                iterations,
+                evaluations,
+                residual_force_n: rf,
+                residual_moment_nmm: rm,
+            }
+        };
+        loop {
+            let (rf, rm) = Self::residuals(&current);
+            if rf <= tf && rm <= tm {
+                self.jacobian = jacobian;
+                return Ok(finish(current, true, iterations, evaluations));
+            }
+            if iterations >= options.max_iterations {
+                self.jacobian = jacobian;
+                return Ok(finish(current, false, iterations, evaluations));
+            }
+            iterations += 1;
+            let r0 = residual(&current);
+            let phi = r0.norm_squared();
+            let j = match jacobian {
+                Some(j) => j,
+                None => {
+                    let mut j = Matrix5::zeros();
+                    for k in 0..5 {
+                        // Forward differences: 1e-6 rad, 1e-5 mm (well below the step sizes
+                        // of the iteration, well above rounding).
+                        let h = if k < 2 { 1e-6 } else { 1e-5 };
+                        let mut x = current.free;
+                        x[k] += h;
+                        let e = self.evaluate(flexion, &x, load)?;
+                        evaluations += 1;
+                        j.set_column(k, &((residual(&e) - r0) / h));
+                    }
+                    fresh = true;
+                    j
+                }
+            };
+            // The quasi-Newton step. A rejected trial still tells the secant along it (the
+            // residual is only piecewise smooth: the deepest contact vertex changes), so J is
+            // updated with it and the step retried before falling back.
+            let mut accepted = None;
+            let mut j = j;
+            for _ in 0..3 {
+                let Some(step) = j
+                    .lu()
+                    .solve(&(-r0))
+                    .filter(|s| s.iter().all(|v| v.is_finite()))
+                else {
+                    break;
+                };
+                let step = self.capped(step, options);
+                let e = self.evaluate(flexion, &(current.free + step), load)?;
+                evaluations += 1;
+                if residual(&e).norm_squared() < (1.0 - 1e-4) * phi {
+                    accepted = Some((step, e));
+                    break;
+                }
+                j += (residual(&e) - r0 - j * step) * step.transpose() / step.norm_squared();
+            }
+            if accepted.is_none() && !fresh {
+                // J was stale: measure it again here and retry.
+                jacobian = None;
+                iterations -= 1;
+                continue;
+            }
+            if accepted.is_none() {
+                let jtj = j.transpose() * j;
+                let g = j.transpose() * r0;
+                let diag = Matrix5::from_diagonal(&jtj.diagonal().map(|d| d.max(1e-12)));
+                let mut damping = 1e-3;
+                for _ in 0..10 {
+                    if let Some(step) = (jtj + diag * damping).lu().solve(&(-g)) {
+                        let step = self.capped(step, options);
+                        let e = self.evaluate(flexion, &(current.free + step), load)?;
+                        evaluations += 1;
+                        if residual(&e).norm_squared() < phi {
+                            accepted = Some((step, e));
+                            break;
+                        }
+                    }
+                    damping *= 10.0;
+                }
+            }
+            let Some((step, e)) = accepted else {
+                self.jacobian = Some(j);
+                return Ok(finish(current, false, iterations, evaluations));
+            };
+            // Broyden's rank-one update: J ← J + (Δr − J s) sᵀ / (sᵀ s).
+            let dr = residual(&e) - r0;
+            let ss = step.norm_squared();
+            jacobian = Some(if ss > 0.0 {
+                j + (dr - j * step) * step.transpose() / ss
+            } else {
+                j
+            });
+            fresh = false;
+            current = e;
+        }
+    }
+
+    /// `step` shrunk (as a whole, keeping its direction) to the step limits.
+    fn capped(&self, step: Free, options: &SolverOptions) -> Free {
+        let rot = step.fixed_rows::<2>(0).abs().max() / options.max_rotation_step_rad;
+        let trans = step.fixed_rows::<3>(2).abs().max() / options.max_translation_step_mm;
+        let over = rot.max(trans);
+        if over > 1.0 { step / over } else { step }
+    }
+
+    /// The trajectory state of a solved evaluation.
+    pub fn state(&self, eq: &Equilibrium, load: &ExternalLoad) -> Result<State> {
+        let e = &eq.evaluation;
+        let femur_frame = self.frames.femur.transformed(&e.poses.femur);
+        let tibia_frame = self.frames.tibia.transformed(&e.poses.tibia);
+        let coordinates = jcs::joint_coordinates(&femur_frame, &tibia_frame, self.side)?;
+        let clinical: ClinicalTranslations =
+            jcs::clinical_translations(&femur_frame, &tibia_frame)?;
+        let ligaments = self
+            .ligaments
+            .iter()
+            .zip(&e.ligaments)
+            .map(|(l, s)| match s {
+                Some(s) => LigamentSample {
+                    length_mm: s.length_mm,
+                    strain: s.strain,
+                    force_n: s.force_n,
+                },
+                None => {
+                    // A disabled bundle: its geometry, no force.
+                    let length = (e.poses.tibia * l.tibia_point_mm
+                        - e.poses.femur * l.femur_point_mm)
+                        .norm();
+                    let slack = l.params.map(|p| p.slack_mm).unwrap_or(length);
+                    LigamentSample {
+                        length_mm: length,
+                        strain: (length - slack) / slack,
+                        force_n: 0.0,
+                    }
+                }
+            })
+            .collect();
+        let summary = |p: &PatchContact| ContactSummary {
+            force_n: p.force_on_tibia_n.norm(),
+            max_penetration_mm: p.max_penetration_mm,
+            area_mm2: p.contact_area_mm2,
+            centre_of_pressure_mm: p.centre_of_pressure_mm,
+        };
+        let penetration = |p: &PatchContact| p.penetration_mm.iter().map(|&d| d as f32).collect();
+        Ok(State {
+            step: 0,
+            cycle: 0,
+            phase: crate::analysis::kinematics_csv::Phase::Flexing,
+            coordinates,
+            clinical,
+            femur_frame,
+            tibia_frame,
+            ligaments,
+            contact: [summary(&e.contact[0]), summary(&e.contact[1])],
+            penetration_mm: Some([penetration(&e.contact[0]), penetration(&e.contact[1])]),
+            load: *load,
+            converged: eq.converged,
+            iterations: eq.iterations,
+            residual_force_n: eq.residual_force_n,
+            residual_moment_nmm: eq.residual_moment_nmm,
+        })
+    }
+
+    /// The paper's initial condition (§2.3.3): from the MRI posture to full extension
+    /// (flexion 0, the other coordinates as imaged), slack lengths from the lengths there,
+    /// then relaxed to equilibrium at full extension. Returns the relaxed equilibrium.
+    pub fn initialise(&mut self, options: &SolverOptions) -> Result<Equilibrium> {
+        let start = self.mri_free;
+        self.set_slack_lengths(0.0, &start)?;
+        self.contact.reset();
+        self.jacobian = None;
+        // Relax in a few flexion-free stages: the full-extension posture may start in deep
+        // contact, which the step limits walk out of.
+        let relaxed_options = SolverOptions {
+            max_iterations: options.max_iterations.max(200),
+            ..*options
+        };
+        self.solve(0.0, &start, &ExternalLoad::default(), &relaxed_options)
+    }
+}
