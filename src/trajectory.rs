@@ -55,6 +55,14 @@ pub struct ExternalLoad {
 }
 
 impl ExternalLoad {
+    /// (1 − t)·self + t·other.
+    pub fn lerp(&self, other: &ExternalLoad, t: f64) -> ExternalLoad {
+        ExternalLoad {
+            force_n: self.force_n.lerp(&other.force_n, t),
+            moment_nmm: self.moment_nmm.lerp(&other.moment_nmm, t),
+        }
+    }
+
     pub fn is_zero(&self) -> bool {
         self.force_n == Vector3::zeros() && self.moment_nmm == Vector3::zeros()
     }

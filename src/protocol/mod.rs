@@ -124,6 +124,13 @@ pub fn run(
 ) -> Result<(Trajectory, RunStatistics)> {
     let setup = Instant::now();
     let initial = system.initialise(options)?;
+    if is_unloaded(&initial.evaluation, &ExternalLoad::default(), options) {
+        bail!(
+            "at full extension no ligament is taut and the cartilages do not touch: the tibia \
+             is held by nothing (check the ligaments' reference strains and attachments, and \
+             that the cartilage meshes face each other)"
+        );
+    }
     let mut stats = RunStatistics {
         steps: steps.len(),
         initial_iterations: initial.iterations,
@@ -132,31 +139,60 @@ pub fn run(
         ..Default::default()
     };
     let solve = Instant::now();
-    // (flexion rad, free coordinates) of the last two solved steps.
-    let mut history: Vec<(f64, Free)> = vec![(0.0, initial.evaluation.free)];
+    // (flexion rad, free coordinates, load) of the last two solved steps.
+    let mut history: Vec<(f64, Free, ExternalLoad)> =
+        vec![(0.0, initial.evaluation.free, ExternalLoad::default())];
     let mut states = Vec::with_capacity(steps.len());
     for (i, step) in steps.iter().enumerate() {
         let flexion = step.flexion_deg.to_radians();
         let guess = match history[..] {
-            [.., (f0, x0), (f1, x1)] if (f1 - f0).abs() > 1e-12 => {
+            [.., (f0, x0, _), (f1, x1, _)] if (f1 - f0).abs() > 1e-12 => {
                 x1 + (x1 - x0) * ((flexion - f1) / (f1 - f0))
             }
-            [.., (_, x1)] => x1,
+            [.., (_, x1, _)] => x1,
             [] => unreachable!("history starts with the initial state"),
         };
         let mut eq = system.solve(flexion, &guess, &step.load, options)?;
         if !eq.converged {
             // The extrapolation may overshoot at a turn or a contact change: retry from the
-            // last solution.
-            let last = history.last().expect("non-empty").1;
-            let retry = system.solve(flexion, &last, &step.load, options)?;
-            if retry.converged || retry.residual_force_n < eq.residual_force_n {
-                eq = Equilibrium {
-                    iterations: eq.iterations + retry.iterations,
-                    evaluations: eq.evaluations + retry.evaluations,
-                    ..retry
-                };
+            // last solution, then walk there in four sub-steps of flexion and load.
+            let (last_flexion, last_x, last_load) = *history.last().expect("non-empty");
+            let mut spent = (eq.iterations, eq.evaluations);
+            let mut best = eq;
+            let retry = system.solve(flexion, &last_x, &step.load, options)?;
+            spent = (spent.0 + retry.iterations, spent.1 + retry.evaluations);
+            if retry.converged || retry.residual_force_n < best.residual_force_n {
+                best = retry;
             }
+            if !best.converged {
+                let mut x = last_x;
+                for k in 1..=4 {
+                    let t = f64::from(k) / 4.0;
+                    let sub = system.solve(
+                        last_flexion + t * (flexion - last_flexion),
+                        &x,
+                        &last_load.lerp(&step.load, t),
+                        options,
+                    )?;
+                    spent = (spent.0 + sub.iterations, spent.1 + sub.evaluations);
+                    if !sub.converged {
+                        break;
+                    }
+                    x = sub.evaluation.free;
+                    if k == 4 {
+                        best = sub;
+                    }
+                }
+            }
+            eq = Equilibrium {
+                iterations: spent.0,
+                evaluations: spent.1,
+                ..best
+            };
+        }
+        if eq.converged && is_unloaded(&eq.evaluation, &step.load, options) {
+            // Zero force because nothing touches: an equilibrium only in name.
+            eq.converged = false;
         }
         stats.iterations_total += u64::from(eq.iterations);
         stats.iterations_max = stats.iterations_max.max(eq.iterations);
@@ -167,7 +203,7 @@ pub fn run(
         state.phase = step.phase;
         if eq.converged {
             stats.converged += 1;
-            history.push((flexion, eq.evaluation.free));
+            history.push((flexion, eq.evaluation.free, step.load));
             if history.len() > 2 {
                 history.remove(0);
             }
@@ -184,6 +220,21 @@ pub fn run(
         states,
     };
     Ok((trajectory, stats))
+}
+
+/// Whether nothing holds the tibia: no ligament is taut (beyond the force tolerance) and no
+/// load presses it, so contact can carry nothing either. Such a pose has a zero residual but
+/// is not determined (the tibia could be anywhere nearby).
+fn is_unloaded(
+    e: &crate::solver::Evaluation,
+    load: &ExternalLoad,
+    options: &SolverOptions,
+) -> bool {
+    load.is_zero()
+        && e.ligaments
+            .iter()
+            .flatten()
+            .all(|l| l.force_n <= options.force_tolerance_n)
 }
 
 /// A finished protocol run.

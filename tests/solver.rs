@@ -1,0 +1,432 @@
+//! The quasi-static solver and passive flexion on the embedded knee: residuals at the
+//! solution, analytic against finite-difference gradients, cold against warm starts, flexing
+//! against extending, invariance under a rigid motion of the whole model and under
+//! mirroring (a left copy), the output directory's round trip, and bad input.
+
+use kneesim::analysis::kinematics_csv::Phase;
+use kneesim::mechanics::contact::Compartment;
+use kneesim::mesh::TriMesh;
+use kneesim::model::{ContactLaw, FrameEntry, KneeModel, Side};
+use kneesim::protocol::{PassiveFlexion, Simulation, passive_flexion};
+use kneesim::solver::{Free, KneeSystem, SolverOptions};
+use kneesim::trajectory::{ExternalLoad, State, Trajectory};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use std::sync::OnceLock;
+
+fn model() -> &'static KneeModel {
+    static MODEL: OnceLock<KneeModel> = OnceLock::new();
+    MODEL.get_or_init(|| kneesim::import::embedded_model().unwrap().0)
+}
+
+/// One cycle 0 → 112° → 0 at 2°.
+fn one_cycle() -> PassiveFlexion {
+    PassiveFlexion {
+        cycles: 1,
+        max_flexion_deg: 112.0,
+        step_deg: 2.0,
+    }
+}
+
+fn simulation() -> &'static Simulation {
+    static SIM: OnceLock<Simulation> = OnceLock::new();
+    SIM.get_or_init(|| {
+        passive_flexion(model(), &one_cycle(), &SolverOptions::default(), |_| {}).unwrap()
+    })
+}
+
+/// A short protocol for the invariance tests: 0 → 40° → 0 at 10°.
+fn short() -> PassiveFlexion {
+    PassiveFlexion {
+        cycles: 1,
+        max_flexion_deg: 40.0,
+        step_deg: 10.0,
+    }
+}
+
+fn at(t: &Trajectory, flexion_deg: f64, phase: Phase) -> &State {
+    t.states
+        .iter()
+        .find(|s| s.phase == phase && (s.flexion_deg() - flexion_deg).abs() < 1e-9)
+        .unwrap_or_else(|| panic!("no {phase:?} state at {flexion_deg}°"))
+}
+
+fn coordinate_gap(a: &State, b: &State) -> (f64, f64) {
+    let (ca, cb) = (&a.coordinates, &b.coordinates);
+    let angles = [
+        ca.flexion_deg() - cb.flexion_deg(),
+        ca.abduction_deg() - cb.abduction_deg(),
+        ca.external_rotation_deg() - cb.external_rotation_deg(),
+    ];
+    let lengths = [
+        ca.s1_mm - cb.s1_mm,
+        ca.s2_mm - cb.s2_mm,
+        ca.s3_mm - cb.s3_mm,
+    ];
+    (
+        angles.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+        lengths.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+    )
+}
+
+#[test]
+fn steps_converge_below_the_documented_tolerances_or_say_they_did_not() {
+    let sim = simulation();
+    let options = SolverOptions::default();
+    assert_eq!(sim.trajectory.states.len(), 113);
+    assert!(sim.statistics.initial_converged);
+    print!("{}", sim.report());
+    let mut failed = 0;
+    for s in &sim.trajectory.states {
+        let within = s.residual_force_n <= options.force_tolerance_n
+            && s.residual_moment_nmm <= options.moment_tolerance_nmm;
+        // The flag is the truth about the residual, both ways.
+        assert_eq!(s.converged, within, "step {}: {s:?}", s.step);
+        failed += usize::from(!s.converged);
+    }
+    assert_eq!(failed, sim.statistics.not_converged.len());
+    // Mid-flexion, where every ligament is nearly slack and the contact carries ~1 N over a
+    // few vertices, a step may stall just above tolerance; it must stay rare.
+    assert!(failed <= 2, "{failed} of 113 steps did not converge");
+}
+
+#[test]
+fn the_residual_is_recomputed_below_tolerance_from_the_written_pose() {
+    // The pose in frames.csv, fed back through the mechanics, has the residual reported.
+    let sim = simulation();
+    let mut system = KneeSystem::new(model()).unwrap();
+    system.initialise(&SolverOptions::default()).unwrap();
+    for s in sim.trajectory.states.iter().step_by(9) {
+        let x = Free::new(
+            s.coordinates.abduction,
+            s.coordinates.external_rotation,
+            s.coordinates.s1_mm,
+            s.coordinates.s2_mm,
+            s.coordinates.s3_mm,
+        );
+        let e = system
+            .evaluate(s.coordinates.flexion, &x, &ExternalLoad::default())
+            .unwrap();
+        let (rf, rm) = KneeSystem::residuals(&e);
+        assert!(
+            rf <= 0.011 && rm <= 1.1,
+            "step {}: {rf} N, {rm} N·mm",
+            s.step
+        );
+    }
+}
+
+/// Π at the free coordinates `x` with contact far away (tibia pulled distally), and Q there.
+fn ligament_only(system: &mut KneeSystem, x: &Free) -> (f64, Free) {
+    let e = system.evaluate(0.3, x, &ExternalLoad::default()).unwrap();
+    assert!(e.contact.iter().all(|c| c.contact_area_mm2 == 0.0));
+    (e.energy_nmm, e.generalised)
+}
+
+#[test]
+fn generalised_forces_are_minus_the_energy_gradient_for_the_ligaments() {
+    let mut system = KneeSystem::new(model()).unwrap();
+    let start = system.initialise(&SolverOptions::default()).unwrap();
+    // 4 mm distal and a little off-axis: every ligament stretched, no cartilage touching.
+    let x = start.evaluation.free + Free::new(0.02, -0.05, 0.7, -0.4, -4.0);
+    let (_, q) = ligament_only(&mut system, &x);
+    for k in 0..5 {
+        let h = if k < 2 { 1e-6 } else { 1e-5 };
+        let mut plus = x;
+        plus[k] += h;
+        let mut minus = x;
+        minus[k] -= h;
+        let fd = -(ligament_only(&mut system, &plus).0 - ligament_only(&mut system, &minus).0)
+            / (2.0 * h);
+        let tol = 1e-5 * q.abs().max() + 1e-6;
+        assert!(
+            (fd - q[k]).abs() < tol,
+            "coordinate {k}: Q {} FD {fd}",
+            q[k]
+        );
+    }
+    assert!(q.norm() > 100.0, "the ligaments pull: {q:?}");
+}
+
+#[test]
+fn with_the_elastic_foundation_q_is_the_energy_gradient_within_a_few_percent() {
+    // Per-vertex depths are measured along the plate normals, so Q and −∇Π agree only to the
+    // obliquity of the surfaces; in the contact of the relaxed knee that is a few percent.
+    let mut m = model().clone();
+    m.file.contact.law = ContactLaw::ElasticFoundation;
+    let mut system = KneeSystem::new(&m).unwrap();
+    let start = system.initialise(&SolverOptions::default()).unwrap();
+    let x = start.evaluation.free + Free::new(0.0, 0.0, 0.0, 0.0, 0.05);
+    let eval = |system: &mut KneeSystem, x: &Free| {
+        let e = system.evaluate(0.0, x, &ExternalLoad::default()).unwrap();
+        (e.energy_nmm, e.generalised)
+    };
+    let (_, q) = eval(&mut system, &x);
+    // S3 (k = 4): the contact's normal direction, where the contact force dominates.
+    let h = 1e-4;
+    let mut plus = x;
+    plus[4] += h;
+    let mut minus = x;
+    minus[4] -= h;
+    let fd = -(eval(&mut system, &plus).0 - eval(&mut system, &minus).0) / (2.0 * h);
+    assert!(
+        (fd - q[4]).abs() < 0.05 * q[4].abs(),
+        "Q_S3 {} against −dΠ/dS3 {fd}",
+        q[4]
+    );
+}
+
+#[test]
+fn cold_and_warm_starts_reach_the_same_pose() {
+    let sim = simulation();
+    let warm = at(&sim.trajectory, 30.0, Phase::Flexing);
+    let mut system = KneeSystem::new(model()).unwrap();
+    let relaxed = system.initialise(&SolverOptions::default()).unwrap();
+    // Cold: from the relaxed full-extension pose straight to 30°, no continuation.
+    let eq = system
+        .solve(
+            30f64.to_radians(),
+            &relaxed.evaluation.free,
+            &ExternalLoad::default(),
+            &SolverOptions::default(),
+        )
+        .unwrap();
+    assert!(eq.converged);
+    let cold = system.state(&eq, &ExternalLoad::default()).unwrap();
+    let (deg, mm) = coordinate_gap(warm, &cold);
+    assert!(deg < 0.05 && mm < 0.05, "{deg}° {mm} mm");
+}
+
+#[test]
+fn flexing_and_extending_paths_agree() {
+    let t = &simulation().trajectory;
+    let mut gaps = Vec::new();
+    for f in (2..112).step_by(2) {
+        let (a, b) = (
+            at(t, f as f64, Phase::Flexing),
+            at(t, f as f64, Phase::Extending),
+        );
+        if a.converged && b.converged {
+            gaps.push((f, coordinate_gap(a, b)));
+        }
+    }
+    let far: Vec<_> = gaps
+        .iter()
+        .filter(|(_, (deg, mm))| *deg > 0.3 || *mm > 0.3)
+        .collect();
+    println!(
+        "flexing against extending, beyond 0.3° or 0.3 mm: {far:?} of {}",
+        gaps.len()
+    );
+    // Where the knee is lax the equilibrium is nearly indifferent in rotation, so a step may
+    // settle a little differently coming from either side; elsewhere the paths coincide.
+    assert!(gaps.len() >= 50 && far.len() <= 2, "{far:?}");
+    assert!(
+        gaps.iter().all(|(_, (deg, mm))| *deg < 2.0 && *mm < 1.0),
+        "{gaps:?}"
+    );
+}
+
+#[test]
+fn passive_flexion_shows_the_knee_moving_as_a_knee_does() {
+    let t = &simulation().trajectory;
+    let s0 = at(t, 0.0, Phase::Flexing);
+    let s90 = at(t, 90.0, Phase::Flexing);
+    // Ab/adduction stays within a few degrees of its extension value.
+    for s in &t.states {
+        let d = s.coordinates.abduction_deg() - s0.coordinates.abduction_deg();
+        assert!(
+            d.abs() < 10.0,
+            "abduction moved {d}° at {}°",
+            s.flexion_deg()
+        );
+    }
+    // The knee is loaded at extension (the reference strains are positive there for the
+    // pACL, LCL and capsule) and contact carries it in both compartments.
+    let force = |s: &State, name: &str| s.ligaments[t.ligament_index(name).unwrap()].force_n;
+    assert!(force(s0, "pACL") > 10.0 && force(s0, "LCL") > 10.0);
+    assert!(s0.contact.iter().all(|c| c.force_n > 10.0));
+    // pACL slack by 90° (paper Figure 8a: vanishes past ~50°).
+    assert!(force(s90, "pACL") < 1.0);
+    // The femur rolls back: the tibia is more anterior relative to the femur at 90°.
+    assert!(s90.coordinates.s2_mm > s0.coordinates.s2_mm);
+}
+
+#[test]
+fn a_rigidly_moved_model_gives_the_same_joint_coordinates() {
+    let pose = Isometry3::from_parts(
+        Translation3::new(30.0, -12.0, 55.0),
+        UnitQuaternion::from_euler_angles(0.3, -0.5, 1.1),
+    );
+    let moved = transform_model(model(), &|p| pose * p, &|v| pose.rotation * v, false);
+    let a = passive_flexion(model(), &short(), &SolverOptions::default(), |_| {}).unwrap();
+    let b = passive_flexion(&moved, &short(), &SolverOptions::default(), |_| {}).unwrap();
+    for (sa, sb) in a.trajectory.states.iter().zip(&b.trajectory.states) {
+        let (deg, mm) = coordinate_gap(sa, sb);
+        assert!(deg < 2e-3 && mm < 2e-3, "step {}: {deg}° {mm} mm", sa.step);
+    }
+}
+
+#[test]
+fn a_mirrored_left_copy_gives_the_same_clinical_kinematics() {
+    let mirror = |p: &Point3<f64>| Point3::new(-p.x, p.y, p.z);
+    let left = transform_model(model(), &mirror, &|v| Vector3::new(-v.x, v.y, v.z), true);
+    assert_eq!(left.file.side, Side::Left);
+    let a = passive_flexion(model(), &short(), &SolverOptions::default(), |_| {}).unwrap();
+    let b = passive_flexion(&left, &short(), &SolverOptions::default(), |_| {}).unwrap();
+    for (sa, sb) in a.trajectory.states.iter().zip(&b.trajectory.states) {
+        let (deg, mm) = coordinate_gap(sa, sb);
+        assert!(deg < 1e-2 && mm < 1e-2, "step {}: {deg}° {mm} mm", sa.step);
+        for (la, lb) in sa.ligaments.iter().zip(&sb.ligaments) {
+            assert!((la.force_n - lb.force_n).abs() < 1e-2 * (1.0 + la.force_n));
+        }
+        // Medial stays medial.
+        for c in [Compartment::Medial, Compartment::Lateral] {
+            let (fa, fb) = (sa.contact[c.index()].force_n, sb.contact[c.index()].force_n);
+            assert!((fa - fb).abs() < 1e-2 * (1.0 + fa), "{c:?}: {fa} {fb}");
+        }
+    }
+}
+
+/// The model carried by a point map (and its linear part for directions); `mirror` reverses
+/// the triangles (so the meshes stay outward), flips the side and keeps the frames
+/// right-handed with X to the subject's right: X' = −M X, Y' = M Y, Z' = M Z.
+fn transform_model(
+    model: &KneeModel,
+    point: &dyn Fn(&Point3<f64>) -> Point3<f64>,
+    vector: &dyn Fn(&Vector3<f64>) -> Vector3<f64>,
+    mirror: bool,
+) -> KneeModel {
+    let mut m = model.clone();
+    for mesh in m.meshes.values_mut() {
+        let triangles = if mirror {
+            mesh.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect()
+        } else {
+            mesh.triangles.clone()
+        };
+        *mesh = TriMesh::new(mesh.vertices.iter().map(point).collect(), triangles);
+    }
+    let p3 = |a: &[f64; 3]| -> [f64; 3] { point(&Point3::from(*a)).coords.into() };
+    let v3 = |a: &[f64; 3]| -> [f64; 3] { vector(&Vector3::from(*a)).into() };
+    for l in &mut m.file.ligaments {
+        for a in &mut l.path {
+            a.position_mm = p3(&a.position_mm);
+        }
+    }
+    for lm in m.file.landmarks.values_mut() {
+        lm.position_mm = p3(&lm.position_mm);
+    }
+    for f in m.file.frames.values_mut() {
+        let x = v3(&f.x_axis);
+        *f = FrameEntry {
+            origin_mm: p3(&f.origin_mm),
+            x_axis: if mirror { [-x[0], -x[1], -x[2]] } else { x },
+            y_axis: v3(&f.y_axis),
+            z_axis: v3(&f.z_axis),
+        };
+    }
+    if mirror {
+        m.file.side = match m.file.side {
+            Side::Right => Side::Left,
+            Side::Left => Side::Right,
+        };
+    }
+    m
+}
+
+#[test]
+fn the_output_directory_reads_back_as_written() {
+    let sim = simulation();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    sim.write_dir(&out).unwrap();
+    let back = Trajectory::read_dir(&out).unwrap();
+    assert_eq!(back.side, sim.trajectory.side);
+    assert_eq!(back.ligaments, sim.trajectory.ligaments);
+    assert_eq!(back.states.len(), sim.trajectory.states.len());
+    for (a, b) in sim.trajectory.states.iter().zip(&back.states) {
+        assert_eq!(
+            (a.step, a.cycle, a.phase, a.converged),
+            (b.step, b.cycle, b.phase, b.converged)
+        );
+        let (deg, mm) = coordinate_gap(a, b);
+        assert!(deg < 1e-12 && mm < 1e-12);
+        assert_eq!(a.ligaments, b.ligaments);
+        assert_eq!(a.contact, b.contact);
+        assert_eq!(a.clinical, b.clinical);
+        assert!((a.femur_frame.origin - b.femur_frame.origin).norm() < 1e-12);
+        assert!((a.tibia_frame.rotation.matrix() - b.tibia_frame.rotation.matrix()).norm() < 1e-12);
+        // Frames → body poses: the model's tibial origin lands on the state's.
+        let frames = kneesim::trajectory::ModelFrames::of(model()).unwrap();
+        let poses = b.body_poses(&frames);
+        assert!((poses.tibia * frames.tibia.origin - b.tibia_frame.origin).norm() < 1e-9);
+    }
+    let header = std::fs::read_to_string(out.join("kinematics.csv")).unwrap();
+    assert!(header.starts_with(
+        "step,cycle,phase,flexion_deg,abduction_deg,external_rotation_deg,medial_lateral_mm,\
+         anterior_posterior_mm,superior_inferior_mm,q1_mm,q2_mm,q3_mm,converged,iterations,\
+         residual_force_n,residual_moment_nmm\n"
+    ));
+    // The validation reader takes the simulator's own file.
+    let table =
+        kneesim::analysis::kinematics_csv::KinematicsTable::read(&out.join("kinematics.csv"))
+            .unwrap();
+    assert_eq!(table.len(), sim.trajectory.states.len());
+}
+
+#[test]
+fn ligaments_that_never_tighten_are_an_error_not_a_floating_tibia() {
+    let mut m = model().clone();
+    for l in &mut m.file.ligaments {
+        l.reference_strain = -0.5;
+    }
+    let Err(err) = passive_flexion(&m, &short(), &SolverOptions::default(), |_| {}) else {
+        panic!("slack ligaments everywhere should be an error");
+    };
+    let err = err.to_string();
+    assert!(err.contains("no ligament is taut"), "{err}");
+}
+
+#[test]
+fn nan_parameters_and_bad_protocols_are_errors() {
+    let mut m = model().clone();
+    m.file.ligaments[3].stiffness_n_per_strain = f64::NAN;
+    let err = KneeSystem::new(&m).unwrap_err().to_string();
+    assert!(
+        err.contains(&m.file.ligaments[3].name) && err.contains("not finite"),
+        "{err}"
+    );
+    let bad = PassiveFlexion {
+        step_deg: 0.0,
+        ..short()
+    };
+    assert!(bad.steps().is_err());
+    let bad = PassiveFlexion {
+        max_flexion_deg: f64::NAN,
+        ..short()
+    };
+    assert!(bad.steps().is_err());
+    let mut system = KneeSystem::new(model()).unwrap();
+    system.initialise(&SolverOptions::default()).unwrap();
+    assert!(
+        system
+            .evaluate(f64::NAN, &Free::zeros(), &ExternalLoad::default())
+            .is_err()
+    );
+}
+
+#[test]
+fn the_protocol_has_the_papers_shape() {
+    let steps = PassiveFlexion::default().steps().unwrap();
+    // 0°, then per cycle 112 flexing and 111 extending steps, the 0° between cycles shared,
+    // and the last cycle back to 0°: 1 + 4 × 223 + 4 = 897.
+    assert_eq!(steps.len(), 897);
+    assert_eq!(steps[0].flexion_deg, 0.0);
+    assert_eq!(steps[112].flexion_deg, 112.0);
+    assert_eq!(steps[113].phase, Phase::Extending);
+    assert_eq!(steps[113].flexion_deg, 111.0);
+    assert_eq!((steps[223].flexion_deg, steps[223].cycle), (1.0, 1));
+    assert_eq!((steps[224].flexion_deg, steps[224].cycle), (0.0, 2));
+    assert_eq!(steps[224].phase, Phase::Flexing);
+    assert_eq!(steps.last().unwrap().flexion_deg, 0.0);
+    assert_eq!(steps.last().unwrap().cycle, 4);
+}
