@@ -2,14 +2,17 @@
 //! Table 1).
 //!
 //! [`kinematics_csv`] reads kinematics tables, [`validate`] pairs reference samples with the
-//! simulation and builds the table, [`regression`] holds the statistics.
+//! simulation and builds the table, [`regression`] holds the statistics, [`plots`] draws the
+//! paper's Figures 6–8.
 
 pub mod kinematics_csv;
+pub mod plots;
 pub mod regression;
 pub mod validate;
 
 pub use kinematics_csv::{KinematicsTable, Motion, Phase};
 pub use regression::{Degenerate, Regression, regress};
 pub use validate::{
-    CSV_HEADER, FlexionRange, Pairing, PairingCounts, ValidationReport, ValidationRow, validate,
+    CSV_HEADER, Comparison, FlexionRange, Pairing, PairingCounts, ValidationReport, ValidationRow, compare,
+    validate,
 };

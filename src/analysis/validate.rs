@@ -161,6 +161,16 @@ impl ValidationRow {
     }
 }
 
+/// A validation with what the figures need besides the table: the paired samples (Figure 7)
+/// and both kinematics tables (Figure 6).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Comparison {
+    pub report: ValidationReport,
+    pub pairing: Pairing,
+    pub reference: KinematicsTable,
+    pub simulated: KinematicsTable,
+}
+
 /// The result of [`validate`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ValidationReport {
@@ -182,14 +192,29 @@ pub fn validate(
     simulated: &Path,
     ranges: &[FlexionRange],
 ) -> Result<ValidationReport> {
+    compare(reference, simulated, ranges).map(|c| c.report)
+}
+
+/// [`validate`], keeping the paired samples and the tables for the figures.
+pub fn compare(
+    reference: &Path,
+    simulated: &Path,
+    ranges: &[FlexionRange],
+) -> Result<Comparison> {
     let ref_table = KinematicsTable::read(reference)?;
     let sim_table = KinematicsTable::read(simulated)?;
     let pairing = pair(reference, &ref_table, simulated, &sim_table)?;
-    Ok(ValidationReport {
+    let report = ValidationReport {
         reference: reference.to_path_buf(),
         simulated: simulated.to_path_buf(),
         pairing: pairing.counts,
         rows: analyse(&pairing, ranges),
+    };
+    Ok(Comparison {
+        report,
+        pairing,
+        reference: ref_table,
+        simulated: sim_table,
     })
 }
 
@@ -224,11 +249,11 @@ pub fn analyse(pairing: &Pairing, ranges: &[FlexionRange]) -> Vec<ValidationRow>
 
 /// A stretch of converged simulated rows with one cycle and one phase, ordered by increasing
 /// flexion with repeated flexion values dropped.
-struct Run {
-    cycle: Option<u32>,
-    phase: Option<Phase>,
+pub(crate) struct Run {
+    pub(crate) cycle: Option<u32>,
+    pub(crate) phase: Option<Phase>,
     /// Row indices into the simulated table.
-    rows: Vec<usize>,
+    pub(crate) rows: Vec<usize>,
 }
 
 impl Run {
@@ -241,24 +266,44 @@ impl Run {
     /// `values` (a simulated column) linearly interpolated at `flexion`, or `None` outside the
     /// run.
     fn interpolate(&self, sim: &KinematicsTable, flexion: f64, values: &[f64]) -> Option<f64> {
-        let (lo, hi) = self.span(sim);
-        if !(lo..=hi).contains(&flexion) {
-            return None;
-        }
-        // First knot above `flexion` (≥ 1 since flexion ≥ lo); [j − 1, j] brackets it.
-        let j = self.rows.partition_point(|&r| sim.flexion[r] <= flexion);
-        if j == self.rows.len() {
-            return Some(values[self.rows[j - 1]]);
-        }
-        let (a, b) = (self.rows[j - 1], self.rows[j]);
-        // Linear interpolation between the bracketing simulated steps.
-        let t = (flexion - sim.flexion[a]) / (sim.flexion[b] - sim.flexion[a]);
-        Some(values[a] + t * (values[b] - values[a]))
+        let rows = &self.rows;
+        interpolate_knots(
+            rows.len(),
+            |j| sim.flexion[rows[j]],
+            |j| values[rows[j]],
+            flexion,
+        )
     }
 }
 
-/// Split the simulation into runs (see the module documentation).
-fn runs(path: &Path, sim: &KinematicsTable) -> Result<Vec<Run>> {
+/// The piecewise-linear curve through the knots `(x(j), y(j))`, `j < n`, `x` strictly
+/// increasing, evaluated at `at`; `None` outside `[x(0), x(n − 1)]`.
+pub(crate) fn interpolate_knots(
+    n: usize,
+    x: impl Fn(usize) -> f64,
+    y: impl Fn(usize) -> f64,
+    at: f64,
+) -> Option<f64> {
+    if n == 0 || !(x(0)..=x(n - 1)).contains(&at) {
+        return None;
+    }
+    // First knot above `at` (≥ 1 since at ≥ x(0)), by bisection; [j − 1, j] brackets it.
+    let (mut lo, mut hi) = (0, n);
+    while lo < hi {
+        let mid = (lo + hi) / 2;
+        if x(mid) <= at { lo = mid + 1 } else { hi = mid }
+    }
+    let j = lo;
+    if j == n {
+        return Some(y(n - 1));
+    }
+    // Linear interpolation between the bracketing knots.
+    let t = (at - x(j - 1)) / (x(j) - x(j - 1));
+    Some(y(j - 1) + t * (y(j) - y(j - 1)))
+}
+
+/// Split a table into runs (see the module documentation); errors name the line, not the file.
+pub(crate) fn runs(sim: &KinematicsTable) -> Result<Vec<Run>> {
     let key = |i: usize| {
         (
             sim.cycle.as_ref().map(|c| c[i]),
@@ -291,10 +336,9 @@ fn runs(path: &Path, sim: &KinematicsTable) -> Result<Vec<Run>> {
             (1..run.rows.len()).find(|&j| sim.flexion[run.rows[j]] < sim.flexion[run.rows[j - 1]])
         {
             let line = sim.lines[run.rows[j]];
-            return Err(Error::file(
-                path,
-                format!("line {line}: flexion turns back within one phase; cannot interpolate"),
-            ));
+            return Err(Error::invalid(format!(
+                "line {line}: flexion turns back within one phase; cannot interpolate"
+            )));
         }
         run.rows.dedup_by_key(|&mut i| sim.flexion[i].to_bits());
     }
@@ -335,7 +379,7 @@ pub fn pair(
             })
         })
         .collect::<Result<_>>()?;
-    let runs = runs(sim_path, simulated)?;
+    let runs = runs(simulated).map_err(|e| e.in_file(sim_path))?;
     let Some(first) = runs.first() else {
         return Err(Error::file(sim_path, "no converged rows"));
     };
