@@ -51,7 +51,17 @@ enum Command {
         /// Flexion range `A:B` in degrees (inclusive); several allowed; default the overlap.
         #[arg(long = "range", value_name = "A:B")]
         ranges: Vec<kneesim::analysis::FlexionRange>,
-        /// Directory for validation.csv and validation.json (default: print only).
+        /// Directory for validation.csv, validation.json and Figures 6 and 7 (PNG, SVG)
+        /// (default: print only).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Draw Figures 6 (dependent motions) and 8 (ligament forces) of a simulation output
+    /// directory as PNG and SVG.
+    Plot {
+        /// Simulation output directory (kinematics.csv, ligaments.csv, … from `simulate`).
+        out: PathBuf,
+        /// Directory for the figures (default: OUT/figures).
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
@@ -106,6 +116,7 @@ fn main() -> ExitCode {
             ranges,
             output,
         }) => validate(&reference, &simulated, &ranges, output.as_deref()),
+        Some(Command::Plot { out, output }) => plot(&out, output.as_deref()),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
     };
     match result {
@@ -262,16 +273,26 @@ fn validate(
     ranges: &[kneesim::analysis::FlexionRange],
     output: Option<&Path>,
 ) -> Result<()> {
-    let report = kneesim::analysis::validate(reference, simulated, ranges)?;
+    let comparison = kneesim::analysis::compare(reference, simulated, ranges)?;
+    let report = &comparison.report;
     print!("{}", report.table());
     if let Some(dir) = output {
+        let figures = kneesim::analysis::plots::validation_figures(&comparison)?;
         kneesim::output::write_directory_atomically(dir, |tmp| {
             std::fs::write(tmp.join(kneesim::output::OUTPUT_MARKER), "")
                 .map_err(|e| Error::io(tmp, e))?;
             report.write_csv(&tmp.join("validation.csv"))?;
-            report.write_json(&tmp.join("validation.json"))
+            report.write_json(&tmp.join("validation.json"))?;
+            kneesim::analysis::plots::write_figures(tmp, &figures).map(|_| ())
         })?;
         println!("written to {}", dir.display());
+    }
+    Ok(())
+}
+
+fn plot(out: &Path, output: Option<&Path>) -> Result<()> {
+    for path in kneesim::analysis::plots::plot_output_dir(out, output)? {
+        println!("{}", path.display());
     }
     Ok(())
 }

@@ -13,6 +13,6 @@ pub mod validate;
 pub use kinematics_csv::{KinematicsTable, Motion, Phase};
 pub use regression::{Degenerate, Regression, regress};
 pub use validate::{
-    CSV_HEADER, Comparison, FlexionRange, Pairing, PairingCounts, ValidationReport, ValidationRow, compare,
-    validate,
+    CSV_HEADER, Comparison, FlexionRange, Pairing, PairingCounts, ValidationReport, ValidationRow,
+    compare, validate,
 };

@@ -8,21 +8,24 @@
 //! ([`FigureSpec::render`]). The renderer reports where each panel's plotting area landed in
 //! pixels ([`PanelGeometry`]), so that what a pixel shows can be checked against the data.
 //!
-//! Text: plotters' `ab_glyph` rasteriser with the Ubuntu Light face compiled into the binary
-//! (the bytes egui ships in `epaint_default_fonts`), registered under `sans-serif`. No system
-//! font is looked up, so drawing cannot fail on a machine without fonts or fontconfig.
+//! Text: the Ubuntu Light face compiled into the binary (the bytes egui ships in
+//! `epaint_default_fonts`), registered with plotters' `ab_glyph` font support under
+//! `sans-serif` for layout, and rasterised into the PNG by ab_glyph ([`text`]). No system font
+//! is looked up, so drawing cannot fail on a machine without fonts or fontconfig.
 
 pub mod bands;
 pub mod kinematics;
 pub mod ligaments;
 pub mod regression;
+mod text;
 
+use crate::analysis::validate::Comparison;
 use crate::output::{OUTPUT_MARKER, write_atomically, write_directory_atomically};
 use crate::{Error, Result};
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
-use std::io::Write as _;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
@@ -189,12 +192,8 @@ const GRID_BOLD: RGBColor = RGBColor(215, 215, 215);
 fn register_font() -> Result<()> {
     static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = REGISTERED.get_or_init(|| {
-        plotters::style::register_font(
-            FONT,
-            FontStyle::Normal,
-            epaint_default_fonts::UBUNTU_LIGHT,
-        )
-        .is_ok()
+        plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT)
+            .is_ok()
     });
     match ok {
         true => Ok(()),
@@ -218,7 +217,8 @@ impl FigureSpec {
         let (w, h) = self.size_px;
         let mut pixels = vec![0u8; w as usize * h as usize * 3];
         let panels = {
-            let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
+            let root = text::GlyphText(BitMapBackend::with_buffer(&mut pixels, (w, h)))
+                .into_drawing_area();
             let panels = self.draw(&root).map_err(|e| fail(e.to_string()))?;
             root.present().map_err(|e| fail(e.to_string()))?;
             panels
@@ -343,36 +343,50 @@ fn draw_panel<DB: DrawingBackend>(
 }
 
 /// Draw legend entries one under another from `(x, y)` (pixels in `area`): a 28 px stroke
-/// sample, then the label; with `align_right` the entries end at `x`. Returns the y below.
+/// sample, then the label. With `boxed` the column ends at `x` instead of starting there, on a
+/// white box (a panel legend over data). Returns the y below.
 fn draw_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     entries: &[LegendEntry],
     x: i32,
     y: i32,
-    align_right: bool,
+    boxed: bool,
 ) -> std::result::Result<i32, DrawingAreaErrorKind<DB::ErrorType>> {
     const SAMPLE_PX: i32 = 28;
+    const GAP_PX: i32 = 6;
     const ROW_PX: i32 = NOTE_PX as i32 + 6;
+    if entries.is_empty() {
+        return Ok(y);
+    }
     let style = font(NOTE_PX);
+    let bottom = y + entries.len() as i32 * ROW_PX;
+    let mut left = x;
+    if boxed {
+        let mut text_w = 0;
+        for entry in entries {
+            text_w = text_w.max(area.estimate_text_size(&entry.label, &style)?.0 as i32);
+        }
+        left = x - text_w - SAMPLE_PX - GAP_PX;
+        area.draw(&Rectangle::new(
+            [(left - GAP_PX, y - 4), (x + 4, bottom)],
+            WHITE.filled(),
+        ))?;
+        area.draw(&Rectangle::new(
+            [(left - GAP_PX, y - 4), (x + 4, bottom)],
+            GRID_BOLD,
+        ))?;
+    }
     for (i, entry) in entries.iter().enumerate() {
-        let row_y = y + i as i32 * ROW_PX;
-        let text_w = match align_right {
-            true => area.estimate_text_size(&entry.label, &style)?.0 as i32,
-            false => 0,
-        };
-        let left = match align_right {
-            true => x - text_w - SAMPLE_PX - 6,
-            false => x,
-        };
-        let mid = row_y + NOTE_PX as i32 / 2;
+        let mid = y + i as i32 * ROW_PX + NOTE_PX as i32 / 2;
+        let sample = vec![(left, mid), (left + SAMPLE_PX, mid)];
         let colour = rgb(entry.colour);
         match entry.stroke {
             Some(Stroke::Solid) => area.draw(&PathElement::new(
-                vec![(left, mid), (left + SAMPLE_PX, mid)],
+                sample,
                 colour.stroke_width(LINE_WIDTH_PX),
             ))?,
             Some(Stroke::Dashed) => area.draw(&DashedPathElement::new(
-                vec![(left, mid), (left + SAMPLE_PX, mid)],
+                sample,
                 9,
                 6,
                 colour.stroke_width(LINE_WIDTH_PX),
@@ -385,11 +399,11 @@ fn draw_legend<DB: DrawingBackend>(
         }
         area.draw(&Text::new(
             entry.label.as_str(),
-            (left + SAMPLE_PX + 6, row_y),
-            style.clone(),
+            (left + SAMPLE_PX + GAP_PX, mid),
+            style.pos(Pos::new(HPos::Left, VPos::Center)),
         ))?;
     }
-    Ok(y + entries.len() as i32 * ROW_PX)
+    Ok(bottom)
 }
 
 fn encode_png(rgb: &[u8], w: u32, h: u32) -> std::result::Result<Vec<u8>, png::EncodingError> {
@@ -440,4 +454,17 @@ pub fn plot_output_dir(out: &Path, dest: Option<&Path>) -> Result<Vec<PathBuf>> 
         .filter_map(|p| p.file_name())
         .map(|n| dest.join(n))
         .collect())
+}
+
+/// Figures 6 (simulation and reference) and 7 of a validation, for `kneesim validate -o`.
+/// Errors name the table at fault.
+pub fn validation_figures(comparison: &Comparison) -> Result<Vec<Figure>> {
+    let simulated = kinematics::MotionCurves::from_table(&comparison.simulated)
+        .map_err(|e| e.in_file(&comparison.report.simulated))?;
+    let reference = kinematics::MotionCurves::from_table(&comparison.reference)
+        .map_err(|e| e.in_file(&comparison.report.reference))?;
+    Ok(vec![
+        kinematics::figure(&simulated, Some(&reference)).render()?,
+        regression::figure(&comparison.pairing, &comparison.report.rows).render()?,
+    ])
 }

@@ -196,11 +196,7 @@ pub fn validate(
 }
 
 /// [`validate`], keeping the paired samples and the tables for the figures.
-pub fn compare(
-    reference: &Path,
-    simulated: &Path,
-    ranges: &[FlexionRange],
-) -> Result<Comparison> {
+pub fn compare(reference: &Path, simulated: &Path, ranges: &[FlexionRange]) -> Result<Comparison> {
     let ref_table = KinematicsTable::read(reference)?;
     let sim_table = KinematicsTable::read(simulated)?;
     let pairing = pair(reference, &ref_table, simulated, &sim_table)?;

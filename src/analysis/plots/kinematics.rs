@@ -59,13 +59,12 @@ impl MotionCurves {
         Ok(MotionCurves { motions })
     }
 
-    /// The most curves (cycles) of any phase, for the key.
-    fn cycles(&self) -> usize {
+    /// The most curves (cycles) of `phase` over the motions; 0 when it has none.
+    fn cycles(&self, phase: Phase) -> usize {
         self.motions
             .iter()
             .flatten()
-            .flat_map(|c| [Phase::Flexing, Phase::Extending].map(|p| band(c, p)))
-            .flatten()
+            .filter_map(|c| band(c, phase))
             .map(|b| b.curves)
             .max()
             .unwrap_or(0)
@@ -127,28 +126,46 @@ pub fn figure(simulated: &MotionCurves, reference: Option<&MotionCurves>) -> Fig
         }
         panels.push(panel);
     }
-    let entry = |label: &str, colour, stroke| LegendEntry {
-        label: label.into(),
-        colour,
-        stroke: Some(stroke),
-    };
-    let mut key = vec![
-        entry("simulation, flexing", SIMULATION_FLEXING, Stroke::Solid),
-        entry("simulation, extending", SIMULATION_EXTENDING, Stroke::Dashed),
-    ];
+    // One key entry per source and phase drawn, with its number of cycles.
+    let mut key = Vec::new();
     let mut key_notes = vec![
         "lines: mean over the cycles;".to_string(),
         "bands: ± 1 SD (sample, n − 1)".to_string(),
-        format!("simulation: {} cycles", simulated.cycles()),
     ];
-    if let Some(r) = reference {
-        key.push(entry("reference, flexing", REFERENCE_FLEXING, Stroke::Solid));
-        key.push(entry(
-            "reference, extending",
+    let sources = [
+        (
+            "simulation",
+            Some(simulated),
+            SIMULATION_FLEXING,
+            SIMULATION_EXTENDING,
+        ),
+        (
+            "reference",
+            reference,
+            REFERENCE_FLEXING,
             REFERENCE_EXTENDING,
-            Stroke::Dashed,
-        ));
-        key_notes.push(format!("reference: {} cycles", r.cycles()));
+        ),
+    ];
+    for (source, curves, flexing, extending) in sources {
+        let Some(curves) = curves else { continue };
+        for (phase, colour, stroke) in [
+            (Phase::Flexing, flexing, Stroke::Solid),
+            (Phase::Extending, extending, Stroke::Dashed),
+        ] {
+            let n = curves.cycles(phase);
+            if n > 0 {
+                key.push(LegendEntry {
+                    label: format!("{source}, {}", phase.name()),
+                    colour,
+                    stroke: Some(stroke),
+                });
+                key_notes.push(format!(
+                    "{source}, {}: {n} cycle{}",
+                    phase.name(),
+                    if n == 1 { "" } else { "s" }
+                ));
+            }
+        }
     }
     FigureSpec {
         name: NAME,

@@ -34,7 +34,7 @@ pub fn figure(pairing: &Pairing, rows: &[ValidationRow]) -> FigureSpec {
             },
         ];
         let mut notes = Vec::new();
-        for (r, row) in rows.iter().filter(|r| r.motion == motion).enumerate() {
+        for row in rows.iter().filter(|r| r.motion == motion) {
             if !ranges.contains(&row.range) {
                 ranges.push(row.range);
             }
@@ -69,7 +69,6 @@ pub fn figure(pairing: &Pairing, rows: &[ValidationRow]) -> FigureSpec {
                     row.note.as_deref().unwrap_or("no fit")
                 )),
             }
-            let _ = r;
         }
         let column = motion.column();
         panels.push(PanelSpec {
