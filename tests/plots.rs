@@ -491,3 +491,42 @@ fn bad_simulation_directories_are_one_line_errors() {
         before
     );
 }
+
+#[test]
+fn a_degenerate_range_is_named_in_its_panel_and_gets_no_line() {
+    use kneesim::analysis::validate::{Pairing, PairingCounts, analyse};
+    use kneesim::analysis::{FlexionRange, Motion};
+    let pairing = Pairing {
+        motions: vec![Motion::ExternalRotation],
+        flexion: vec![10.0, 20.0, 30.0, 40.0],
+        reference: vec![vec![1.1, 2.1, 2.9, 4.2]],
+        simulated: vec![vec![1.0, 2.0, 3.0, 4.0]],
+        counts: PairingCounts::default(),
+    };
+    let ranges: Vec<FlexionRange> = ["10:40", "10:15"].map(|r| r.parse().unwrap()).to_vec();
+    let rows = analyse(&pairing, &ranges);
+    let spec = regression::figure(&pairing, &rows);
+    let panel = &spec.panels[0];
+    // By hand: Sxx = 5, Sxy = 5.05, slope 1.01, intercept 0.05; residuals 0.04, 0.03, −0.18,
+    // 0.11, SSE 0.047, RMSE √(0.047/2) = 0.153; SST 5.1475, r² = 1 − 0.047/5.1475 = 0.991.
+    assert_eq!(
+        panel.notes,
+        [
+            "10:40°: slope 1.010, r² 0.991, RMSE 0.153, n 4",
+            "10:15°: n = 1: too few samples (need 3)"
+        ]
+    );
+    let fits = |colour| {
+        panel
+            .layers
+            .iter()
+            .filter(|l| matches!(l, kneesim::analysis::plots::Layer::Line { colour: c, .. } if *c == colour))
+            .count()
+    };
+    assert_eq!(
+        (fits(regression::FITS[0]), fits(regression::FITS[1])),
+        (1, 0)
+    );
+    let figure = spec.render().unwrap();
+    assert_eq!(figure.panels.len(), 1);
+}

@@ -38,7 +38,11 @@ pub fn figure(pairing: &Pairing, rows: &[ValidationRow]) -> FigureSpec {
             if !ranges.contains(&row.range) {
                 ranges.push(row.range);
             }
-            let colour = FITS[ranges.iter().position(|q| *q == row.range).unwrap() % FITS.len()];
+            let colour = FITS[ranges
+                .iter()
+                .position(|q| *q == row.range)
+                .expect("pushed above")
+                % FITS.len()];
             match (row.slope, row.intercept) {
                 (Some(b1), Some(b0)) => {
                     // The fit over the x extent of this range's samples.
@@ -63,9 +67,8 @@ pub fn figure(pairing: &Pairing, rows: &[ValidationRow]) -> FigureSpec {
                     ));
                 }
                 _ => notes.push(format!(
-                    "{}°: n {}, {}",
+                    "{}°: {}",
                     row.range,
-                    row.n,
                     row.note.as_deref().unwrap_or("no fit")
                 )),
             }
