@@ -89,7 +89,8 @@ impl LigamentCurves {
 }
 
 /// The kinematics of a simulation as a [`KinematicsTable`], one row per state, with the line
-/// numbers the rows have in `kinematics.csv` (its header is line 1).
+/// numbers the rows have in a `kinematics.csv` as [`Trajectory::write_dir`] writes it (header
+/// on line 1, no comments), for messages.
 pub fn steps_table(trajectory: &Trajectory) -> KinematicsTable {
     let states = &trajectory.states;
     let column = |f: fn(&crate::trajectory::State) -> f64| states.iter().map(f).collect();
