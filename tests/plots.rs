@@ -530,3 +530,87 @@ fn a_degenerate_range_is_named_in_its_panel_and_gets_no_line() {
     let figure = spec.render().unwrap();
     assert_eq!(figure.panels.len(), 1);
 }
+
+/// Mean over the cycles of `value` at the flexing states whose flexion is `flexion`.
+fn flexing_mean(t: &Trajectory, flexion: f64, value: impl Fn(&State) -> f64) -> f64 {
+    let v: Vec<f64> = t
+        .states
+        .iter()
+        .filter(|s| s.converged && s.phase == Phase::Flexing)
+        .filter(|s| (s.coordinates.flexion_deg() - flexion).abs() < 1e-9)
+        .map(value)
+        .collect();
+    assert!(!v.is_empty(), "no converged flexing state at {flexion}°");
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+#[test]
+fn plot_of_a_real_simulation_of_the_embedded_knee() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("sim");
+    let run = kneesim(&[
+        "simulate",
+        "--cycles",
+        "2",
+        "--max-flexion",
+        "60",
+        "--step",
+        "2",
+        "-o",
+        arg(&out),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let run = kneesim(&["plot", arg(&out)]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let dest = out.join("figures");
+    let fig6 = assert_figure_files(
+        &dest,
+        kinematics::NAME,
+        kinematics::SIZE_PX,
+        &[
+            "(b) external–internal rotation",
+            "simulation, flexing: 2 cycles",
+        ],
+    );
+    let fig8 = assert_figure_files(
+        &dest,
+        ligaments::NAME,
+        ligaments::SIZE_PX,
+        &["(a) ACL bundles", "pACL", "force_n"],
+    );
+
+    // The solved external rotation and pACL force at 10° (a simulated knot), averaged over
+    // the two cycles here, are drawn where the panels' coordinate maps put them. The flexing
+    // line may lie under the extending one (the paths nearly coincide): either colour counts.
+    let trajectory = Trajectory::read_dir(&out).unwrap();
+    let figures = ligaments::simulation_figures(&out).unwrap();
+    let f = 10.0;
+    let er = flexing_mean(&trajectory, f, |s| s.coordinates.external_rotation_deg());
+    let at = to_pixel(
+        panel(&figures[0], "(b) external–internal rotation"),
+        (f, er),
+    );
+    assert!(
+        fig6.shows_near(at, 0, 2, kinematics::SIMULATION_FLEXING)
+            || fig6.shows_near(at, 0, 2, kinematics::SIMULATION_EXTENDING),
+        "external rotation {er}° at {at:?}: {:?}",
+        fig6.pixel(at.0, at.1)
+    );
+    let p = trajectory.ligament_index("pACL").unwrap();
+    let force = flexing_mean(&trajectory, f, |s| s.ligaments[p].force_n);
+    let at = to_pixel(panel(&figures[1], "(a) ACL bundles"), (f, force));
+    let blue = ligaments::GROUPS[0].1[1].1;
+    assert!(
+        fig8.shows_near(at, 0, 2, blue),
+        "pACL {force} N at {at:?}: {:?}",
+        fig8.pixel(at.0, at.1)
+    );
+}

@@ -98,7 +98,8 @@ pub struct PanelSpec {
     pub y_label: String,
     pub x_range: (f64, f64),
     pub y_range: (f64, f64),
-    /// Drawn in order, later over earlier.
+    /// Bands first, under everything else; then lines and points in order, later over
+    /// earlier (so no band tints a line).
     pub layers: Vec<Layer>,
     /// Lines of text in the upper left corner of the plotting area.
     pub notes: Vec<String>,
@@ -285,7 +286,11 @@ fn draw_panel<DB: DrawingBackend>(
         .x_labels(8)
         .y_labels(8)
         .draw()?;
-    for layer in &panel.layers {
+    let (bands, marks): (Vec<&Layer>, Vec<&Layer>) = panel
+        .layers
+        .iter()
+        .partition(|l| matches!(l, Layer::Band { .. }));
+    for layer in bands.into_iter().chain(marks) {
         match layer {
             Layer::Band { x, lo, hi, colour } => {
                 let outline: Vec<(f64, f64)> = x
