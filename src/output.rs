@@ -6,6 +6,73 @@ use crate::{Error, Result};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+/// A file being written beside its destination: a temporary sibling that
+/// [`AtomicFile::commit`] renames over `path`. Dropped without a commit, it is removed and
+/// `path` is left as it was. For outputs written piece by piece (movie frames) or by another
+/// program (ffmpeg writes [`AtomicFile::temp_path`]); [`write_atomically`] is the one-shot form.
+#[derive(Debug)]
+pub struct AtomicFile {
+    path: PathBuf,
+    temp: tempfile::NamedTempFile,
+}
+
+impl AtomicFile {
+    /// Create the temporary sibling of `path`. Errors name `path`.
+    pub fn create(path: &Path) -> Result<AtomicFile> {
+        let dir = match path.parent() {
+            Some(dir) if !dir.as_os_str().is_empty() => dir,
+            _ => Path::new("."),
+        };
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(".kneesim-").suffix(".part");
+        // tempfile creates owner-only files (0600); the renamed result should get the mode
+        // `File::create` would give it, so ask for 0666 and let the umask narrow it.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            builder.permissions(std::fs::Permissions::from_mode(0o666));
+        }
+        let temp = builder.tempfile_in(dir).map_err(|e| {
+            Error::file(
+                path,
+                format!("cannot create a temporary file beside it: {e}"),
+            )
+        })?;
+        Ok(AtomicFile {
+            path: path.to_path_buf(),
+            temp,
+        })
+    }
+
+    /// The destination.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Where the contents are written until the commit.
+    pub fn temp_path(&self) -> &Path {
+        self.temp.path()
+    }
+
+    /// The open temporary file.
+    pub fn file(&mut self) -> &mut std::fs::File {
+        self.temp.as_file_mut()
+    }
+
+    /// Flush the contents to disk and rename them over the destination.
+    pub fn commit(self) -> Result<()> {
+        let path = self.path;
+        self.temp
+            .as_file()
+            .sync_all()
+            .map_err(|e| Error::io(&path, e))?;
+        self.temp
+            .persist(&path)
+            .map_err(|e| Error::io(&path, e.error))?;
+        Ok(())
+    }
+}
+
 /// Write a file atomically: `write` fills a temporary file in the same directory, which is
 /// then renamed over `path`. On any error the temporary file is removed and `path` is left
 /// as it was, so no half-written file remains. Errors name `path`.
@@ -13,34 +80,14 @@ pub fn write_atomically(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
 ) -> Result<()> {
-    let dir = match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    };
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".kneesim-").suffix(".part");
-    // tempfile creates owner-only files (0600); the renamed result should get the mode
-    // `File::create` would give it, so ask for 0666 and let the umask narrow it.
-    #[cfg(unix)]
+    let mut file = AtomicFile::create(path)?;
     {
-        use std::os::unix::fs::PermissionsExt;
-        builder.permissions(std::fs::Permissions::from_mode(0o666));
-    }
-    let mut temp = builder.tempfile_in(dir).map_err(|e| {
-        Error::file(
-            path,
-            format!("cannot create a temporary file beside it: {e}"),
-        )
-    })?;
-    {
-        let mut out = BufWriter::new(temp.as_file_mut());
+        let mut out = BufWriter::new(file.file());
         write(&mut out)
             .and_then(|()| out.flush())
             .map_err(|e| Error::io(path, e))?;
     }
-    temp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
-    temp.persist(path).map_err(|e| Error::io(path, e.error))?;
-    Ok(())
+    file.commit()
 }
 
 /// Build a directory's contents in a temporary sibling directory and move it into place only
