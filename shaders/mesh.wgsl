@@ -1,5 +1,5 @@
 // Lit matte meshes: bones (ivory), cartilage (bluish), or cartilage coloured per vertex by a
-// scalar through the colormap. Headlight Lambert plus ambient: the light sits at the eye, so
+// scalar through the colormap where the scalar is positive. Headlight Lambert plus ambient: the light sits at the eye, so
 // whatever the camera sees is lit and no view has a dark side.
 //
 // Needs colormap.wgsl (prepended at load; see src/render/mod.rs `shader_source`).
@@ -64,7 +64,9 @@ fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     // Two-sided: a mesh seen from inside (clipped, or an open cartilage sheet) is lit too.
     let lambert = abs(dot(n, l));
     var base = mesh.color.rgb;
-    if mesh.scalar.x > 0.5 {
+    // A scalar of 0 (no contact) keeps the base colour, so the heatmap shows where the
+    // contact is rather than painting the whole plate the colormap's low end.
+    if mesh.scalar.x > 0.5 && in.scalar > 0.0 {
         base = colormap_turbo_linear(in.scalar * mesh.scalar.y);
     }
     return vec4<f32>(base * (AMBIENT + (1.0 - AMBIENT) * lambert), 1.0);

@@ -37,6 +37,35 @@ impl View {
         View::Superior,
         View::Isometric,
     ];
+
+    /// The name as the command line spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            View::Anterior => "anterior",
+            View::Posterior => "posterior",
+            View::Medial => "medial",
+            View::Lateral => "lateral",
+            View::Superior => "superior",
+            View::Isometric => "isometric",
+        }
+    }
+}
+
+impl std::str::FromStr for View {
+    type Err = crate::Error;
+
+    fn from_str(s: &str) -> crate::Result<View> {
+        View::ALL
+            .into_iter()
+            .find(|v| v.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| {
+                let names: Vec<&str> = View::ALL.iter().map(|v| v.name()).collect();
+                crate::Error::invalid(format!(
+                    "unknown view '{s}': use one of {}",
+                    names.join(", ")
+                ))
+            })
+    }
 }
 
 /// A perspective camera in world mm.
@@ -212,6 +241,19 @@ mod tests {
             let z = project(&cam, corner)[2];
             assert!((0.0..=1.0).contains(&z), "{z}");
         }
+    }
+
+    #[test]
+    fn views_parse_by_name() {
+        for view in View::ALL {
+            assert_eq!(view.name().parse::<View>().unwrap(), view);
+        }
+        assert_eq!("Lateral".parse::<View>().unwrap(), View::Lateral);
+        let e = "sideways".parse::<View>().unwrap_err().to_string();
+        assert!(
+            e.starts_with("unknown view 'sideways': use one of anterior,"),
+            "{e}"
+        );
     }
 
     #[test]

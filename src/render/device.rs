@@ -57,6 +57,11 @@ impl GpuDevice {
             ..Default::default()
         }))
         .map_err(|e| Error::invalid(format!("GPU adapter {:?}: {e}", info.name)))?;
+        // wgpu panics on an error no scope caught. Every call that can fail runs inside
+        // [`checked`], so one reaching here is a bug: say so instead of aborting the export.
+        device.on_uncaptured_error(std::sync::Arc::new(|e: wgpu::Error| {
+            eprintln!("kneesim render: uncaught GPU error: {}", one_line(&e));
+        }));
         eprintln!(
             "kneesim render: adapter {:?} ({:?}, {:?})",
             info.name, info.backend, info.device_type
@@ -81,6 +86,40 @@ impl GpuDevice {
             .clone()
             .map_err(Error::invalid)
     }
+}
+
+/// Run `f` (wgpu calls on `device`) inside validation, out-of-memory and internal error
+/// scopes, so that a wgpu error becomes a one-line [`Error`] naming `what` instead of a
+/// panic. wgpu reports the first error of each kind; validation is checked first.
+pub fn checked<T>(device: &wgpu::Device, what: &str, f: impl FnOnce() -> T) -> Result<T> {
+    let internal = device.push_error_scope(wgpu::ErrorFilter::Internal);
+    let memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+    let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let value = f();
+    // Scopes pop in reverse order of their pushes.
+    let errors = [validation.pop(), memory.pop(), internal.pop()].map(pollster::block_on);
+    match errors.into_iter().flatten().next() {
+        None => Ok(value),
+        Some(e) => Err(Error::invalid(format!(
+            "GPU error in {what}: {}",
+            one_line(&e)
+        ))),
+    }
+}
+
+/// A wgpu error's message (often several indented lines with its causes) on one line.
+fn one_line(e: &wgpu::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = std::error::Error::source(e);
+    while let Some(cause) = source {
+        let message = cause.to_string();
+        if !text.contains(&message) {
+            text.push_str(": ");
+            text.push_str(&message);
+        }
+        source = cause.source();
+    }
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 async fn select_adapter(

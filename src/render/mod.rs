@@ -28,7 +28,7 @@ use image::RgbaImage;
 
 pub use camera::{Camera, OrbitCamera, View};
 pub use colormap::Colormap;
-pub use device::{AdapterChoice, GpuDevice};
+pub use device::{AdapterChoice, GpuDevice, checked};
 pub use scene::{Bounds, FrameState, LigamentLine, Material, Scene, SceneMesh};
 
 use crate::{Error, Result};
@@ -197,7 +197,33 @@ impl Renderer {
                 scene.max_force_n
             )));
         }
-        let device = &gpu.device;
+        let (globals, globals_bind_group, meshes, lines) =
+            device::checked(&gpu.device, "scene upload and pipeline creation", || {
+                Renderer::create_gpu_state(&gpu.device, scene, sample_count)
+            })??;
+        let [r, g, b] = srgb8_to_linear(scene.background).map(f64::from);
+        Ok(Renderer {
+            device: gpu.device.clone(),
+            queue: gpu.queue.clone(),
+            adapter: gpu.adapter.clone(),
+            sample_count,
+            globals,
+            globals_bind_group,
+            meshes,
+            lines,
+            target: None,
+            background: wgpu::Color { r, g, b, a: 1.0 },
+            max_force_n: scene.max_force_n,
+            ligament_width_mm: scene.ligament_width_mm,
+        })
+    }
+
+    /// The globals, uploaded meshes and both pipelines.
+    fn create_gpu_state(
+        device: &wgpu::Device,
+        scene: &Scene,
+        sample_count: u32,
+    ) -> Result<(wgpu::Buffer, wgpu::BindGroup, MeshRenderer, LineRenderer)> {
         let globals_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kneesim globals"),
             entries: &[uniform_entry(
@@ -220,21 +246,7 @@ impl Renderer {
         });
         let meshes = MeshRenderer::new(device, &globals_layout, scene, sample_count)?;
         let lines = LineRenderer::new(device, &globals_layout, sample_count);
-        let [r, g, b] = srgb8_to_linear(scene.background).map(f64::from);
-        Ok(Renderer {
-            device: gpu.device.clone(),
-            queue: gpu.queue.clone(),
-            adapter: gpu.adapter.clone(),
-            sample_count,
-            globals,
-            globals_bind_group,
-            meshes,
-            lines,
-            target: None,
-            background: wgpu::Color { r, g, b, a: 1.0 },
-            max_force_n: scene.max_force_n,
-            ligament_width_mm: scene.ligament_width_mm,
-        })
+        Ok((globals, globals_bind_group, meshes, lines))
     }
 
     /// The adapter this renderer draws with.
@@ -245,10 +257,12 @@ impl Renderer {
     /// Write a frame's poses, ligaments and scalars into the GPU buffers (no reallocation
     /// unless a frame has more ligament segments than any before).
     pub fn update(&mut self, frame: &FrameState) -> Result<()> {
-        self.meshes.update(&self.queue, frame)?;
-        self.lines
-            .update(&self.device, &self.queue, &frame.ligaments);
-        Ok(())
+        device::checked(&self.device, "frame update", || {
+            self.meshes.update(&self.queue, frame)?;
+            self.lines
+                .update(&self.device, &self.queue, &frame.ligaments);
+            Ok(())
+        })?
     }
 
     /// Draw the last [`Renderer::update`]d frame seen by `camera` and read it back.
@@ -259,7 +273,10 @@ impl Renderer {
             .as_ref()
             .is_none_or(|t| (t.width, t.height) != (width, height))
         {
-            self.target = Some(Target::new(&self.device, width, height, self.sample_count)?);
+            let target = device::checked(&self.device, "render target creation", || {
+                Target::new(&self.device, width, height, self.sample_count)
+            })??;
+            self.target = Some(target);
         }
         let Some(target) = &self.target else {
             unreachable!("target created above")
@@ -280,26 +297,28 @@ impl Renderer {
         };
         self.queue
             .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
-        let mut encoder = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("kneesim frame"),
-            });
-        {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("kneesim frame"),
-                color_attachments: &[Some(target.color_attachment(self.background))],
-                depth_stencil_attachment: Some(target.depth_attachment()),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_bind_group(0, &self.globals_bind_group, &[]);
-            self.meshes.draw(&mut pass);
-            self.lines.draw(&mut pass);
-        }
-        target.copy_to_readback(&mut encoder);
-        self.queue.submit([encoder.finish()]);
+        device::checked(&self.device, "drawing the frame", || {
+            let mut encoder = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("kneesim frame"),
+                });
+            {
+                let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("kneesim frame"),
+                    color_attachments: &[Some(target.color_attachment(self.background))],
+                    depth_stencil_attachment: Some(target.depth_attachment()),
+                    timestamp_writes: None,
+                    occlusion_query_set: None,
+                    multiview_mask: None,
+                });
+                pass.set_bind_group(0, &self.globals_bind_group, &[]);
+                self.meshes.draw(&mut pass);
+                self.lines.draw(&mut pass);
+            }
+            target.copy_to_readback(&mut encoder);
+            self.queue.submit([encoder.finish()]);
+        })?;
         target.read_image(&self.device)
     }
 

@@ -4,9 +4,10 @@
 //!
 //! Plain data: the renderer never sees a [`KneeModel`] or calls the solver.
 
-use nalgebra::{Isometry3, Matrix4};
+use nalgebra::{Isometry3, Matrix4, Point3};
 
-use crate::model::{Body, KneeModel, Side};
+use crate::mechanics::contact::BodyPoses;
+use crate::model::{Attachment, Body, KneeModel, Side};
 use crate::structures::Structure;
 
 /// A 4×4 rigid transform, column-major (as WGSL's `mat4x4<f32>`).
@@ -36,7 +37,8 @@ pub enum Material {
     /// Matte ivory.
     Bone,
     /// Bluish, or, with `scalar` (one value per vertex), coloured through the colormap from
-    /// 0 to `scalar_max` (e.g. penetration in mm).
+    /// 0 to `scalar_max` (e.g. penetration in mm) where the scalar is positive; bluish where
+    /// it is 0 or less (no contact).
     Cartilage {
         scalar: Option<Vec<f32>>,
         scalar_max: f32,
@@ -226,16 +228,27 @@ impl FrameState {
     /// Every body at its MRI pose, the model's ligaments drawn straight between their
     /// attachments with no tension known (slack grey).
     pub fn mri_pose(model: &KneeModel) -> FrameState {
+        FrameState::posed(model, &BodyPoses::identity(), &[])
+    }
+
+    /// The femur and tibia at `poses` (the patella, which has no joint of its own in the
+    /// tibiofemoral model, rides with the femur), each ligament drawn straight between its
+    /// attachments carried by their bodies, with tension `ligament_forces_n[i]` for the
+    /// model's ligament `i` (slack where missing).
+    pub fn posed(model: &KneeModel, poses: &BodyPoses, ligament_forces_n: &[f64]) -> FrameState {
         let ligaments = model
             .file
             .ligaments
             .iter()
-            .flat_map(|ligament| ligament.path.windows(2))
-            .map(|pair| LigamentLine {
-                from: pair[0].position_mm.map(|c| c as f32),
-                to: pair[1].position_mm.map(|c| c as f32),
-                force_n: 0.0,
-                visible: true,
+            .enumerate()
+            .flat_map(|(i, ligament)| {
+                let force_n = ligament_forces_n.get(i).copied().unwrap_or(0.0) as f32;
+                ligament.path.windows(2).map(move |pair| LigamentLine {
+                    from: posed_attachment(poses, &pair[0]),
+                    to: posed_attachment(poses, &pair[1]),
+                    force_n,
+                    visible: true,
+                })
             })
             .collect();
         FrameState {
@@ -243,6 +256,7 @@ impl FrameState {
             ligaments,
             scalars: Vec::new(),
         }
+        .with_isometries(&[poses.femur, poses.tibia, poses.femur])
     }
 
     /// Body transforms from isometries (world mm), in [`bodies`] order.
@@ -261,6 +275,16 @@ impl FrameState {
 pub fn isometry_to_transform(pose: &Isometry3<f64>) -> Transform {
     let m: Matrix4<f32> = pose.to_homogeneous().cast();
     m.into()
+}
+
+/// An attachment's world position (mm) with its body at `poses`.
+pub fn posed_attachment(poses: &BodyPoses, attachment: &Attachment) -> [f32; 3] {
+    let pose = match attachment.body {
+        Body::Femur => &poses.femur,
+        Body::Tibia | Body::Fibula => &poses.tibia,
+    };
+    let p = pose * Point3::from(attachment.position_mm);
+    [p.x as f32, p.y as f32, p.z as f32]
 }
 
 /// The body a ligament attachment moves with, as a [`bodies`] index.
