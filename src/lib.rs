@@ -12,6 +12,7 @@ pub mod analysis;
 pub mod anatomy;
 pub mod binary;
 pub mod error;
+pub mod export;
 pub mod imaging;
 pub mod import;
 pub mod mechanics;

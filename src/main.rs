@@ -60,6 +60,10 @@ enum Command {
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
+    /// Render the knee through a flexion sweep or a simulation: a PNG sequence
+    /// FRAMES/frame_00000.png, … with angle, step and colour legends, and optionally a movie.
+    #[cfg(feature = "gui")]
+    Render(kneesim::export::command::RenderArgs),
 }
 
 #[derive(clap::Args)]
@@ -107,6 +111,8 @@ fn main() -> ExitCode {
             output,
         }) => validate(&reference, &simulated, &ranges, output.as_deref()),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
+        #[cfg(feature = "gui")]
+        Some(Command::Render(args)) => render(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -272,6 +278,25 @@ fn validate(
             report.write_json(&tmp.join("validation.json"))
         })?;
         println!("written to {}", dir.display());
+    }
+    Ok(())
+}
+
+#[cfg(feature = "gui")]
+fn render(args: &kneesim::export::command::RenderArgs) -> Result<()> {
+    let bar = progress_bar(0, "rendering frames");
+    let report = kneesim::export::command::run(args, load_model, &|done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "{} frames written to {}",
+        report.frames,
+        report.frames_dir.display()
+    );
+    if let Some(movie) = &report.movie {
+        println!("movie written to {}", movie.display());
     }
     Ok(())
 }

@@ -1,0 +1,115 @@
+//! `kneesim render`: its arguments and the library call behind them, so `main.rs` stays a
+//! thin dispatcher.
+
+use std::path::{Path, PathBuf};
+
+use super::content::{FlexionSweep, FrameMechanics};
+use super::frames::{SequenceReport, SequenceTarget, check_target};
+use super::movie::FPS_RANGE;
+use super::render::{RenderSettings, render_sequence};
+use crate::model::KneeModel;
+use crate::render::{GpuDevice, View};
+use crate::{Error, Result};
+
+/// Default sweep without `--flexion` or `--simulated`: 0° to 90° in 1° steps, the range the
+/// paper validates against cadavers (7°–90°, Table 1a) from full extension.
+pub const DEFAULT_SWEEP: FlexionSweep = FlexionSweep {
+    from_deg: 0.0,
+    to_deg: 90.0,
+    step_deg: 1.0,
+};
+
+/// Render frames of the knee: a PNG sequence `FRAMES/frame_00000.png`, … and optionally a
+/// movie of them.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RenderArgs {
+    /// Model directory (default: import the embedded knee in memory).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Simulation output directory (`kneesim simulate -o OUT`) whose states to render.
+    #[arg(long, value_name = "OUT", conflicts_with = "flexion")]
+    pub simulated: Option<PathBuf>,
+    /// Flexion angles FROM:TO:STEP in degrees [default: 0:90:1]. Until the solver lands
+    /// these are rigid rotations of the tibia about the femoral flexion axis, the other
+    /// joint coordinates held at the MRI pose's.
+    #[arg(long, value_name = "FROM:TO:STEP")]
+    pub flexion: Option<FlexionSweep>,
+    /// Camera: lateral, anterior, posterior, medial, superior or isometric.
+    #[arg(long, default_value = "lateral")]
+    pub view: View,
+    /// Image width, px (1 to 8192).
+    #[arg(long, default_value_t = 1280)]
+    pub width: u32,
+    /// Image height, px (1 to 8192).
+    #[arg(long, default_value_t = 720)]
+    pub height: u32,
+    /// Frames directory (created; an earlier kneesim output there is replaced).
+    #[arg(short, long, value_name = "FRAMES")]
+    pub output: PathBuf,
+    /// Also write a movie: FILE.apng, FILE.gif or FILE.mp4 (MP4 needs ffmpeg on PATH).
+    #[arg(long, value_name = "FILE")]
+    pub movie: Option<PathBuf>,
+    /// Movie frame rate.
+    #[arg(long, default_value_t = 24)]
+    pub fps: u32,
+    /// Leave out the text and colour legends.
+    #[arg(long)]
+    pub no_overlay: bool,
+    /// Leave out the ligaments.
+    #[arg(long)]
+    pub no_ligaments: bool,
+}
+
+/// Run `kneesim render`: check every argument and find the GPU before loading the model
+/// with `load_model(args.model)`, then compute the frames and write them. `progress(done,
+/// total)` follows the frames.
+pub fn run(
+    args: &RenderArgs,
+    load_model: impl FnOnce(Option<&Path>) -> Result<KneeModel>,
+    progress: &dyn Fn(usize, usize),
+) -> Result<SequenceReport> {
+    crate::render::readback::check_size(args.width, args.height)?;
+    let target = SequenceTarget {
+        frames_dir: args.output.clone(),
+        movie: args.movie.clone(),
+        fps: args.fps,
+    };
+    check_target(&target)?;
+    if let Some(movie) = &args.movie
+        && !FPS_RANGE.contains(&args.fps)
+    {
+        return Err(Error::file(
+            movie,
+            format!(
+                "--fps {} is out of range {}..={}",
+                args.fps,
+                FPS_RANGE.start(),
+                FPS_RANGE.end()
+            ),
+        ));
+    }
+    let gpu = GpuDevice::headless()?;
+    let model = load_model(args.model.as_deref())?;
+    let mut mechanics = FrameMechanics::new(&model)?;
+    let frames = match &args.simulated {
+        // HOOK(trajectory): `Trajectory::read_dir(dir)` and its states' poses, tensions and
+        // penetration, once src/trajectory.rs lands on main.
+        Some(dir) => {
+            return Err(Error::file(
+                dir,
+                "reading simulation output needs kneesim's trajectory reader, which this build \
+                 does not have yet; use --flexion FROM:TO:STEP",
+            ));
+        }
+        None => mechanics.sweep_frames(&model, &args.flexion.unwrap_or(DEFAULT_SWEEP))?,
+    };
+    let settings = RenderSettings {
+        view: args.view,
+        width: args.width,
+        height: args.height,
+        overlay: !args.no_overlay,
+        ligaments: !args.no_ligaments,
+        ..RenderSettings::default()
+    };
+    render_sequence(&gpu, &model, &frames, &settings, &target, progress)
+}

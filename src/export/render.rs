@@ -1,0 +1,291 @@
+//! Frames of a knee model rendered for export: one [`Scene`] for the whole sequence, each
+//! [`FrameContent`] turned into a [`FrameState`] (poses, tension-coloured ligaments, the
+//! tibial plates' penetration heatmaps), drawn, read back and overlaid with its flexion
+//! angle, protocol step and colour legends.
+
+use image::RgbaImage;
+
+use super::content::FrameContent;
+use super::frames::{SequenceReport, SequenceTarget, write_sequence};
+use super::overlay::{Legend, Overlay};
+use crate::mechanics::contact::Compartment;
+use crate::model::KneeModel;
+use crate::render::scene::{CARTILAGE_SRGB, SLACK_SRGB, Transform};
+use crate::render::{
+    Bounds, Camera, FrameState, GpuDevice, Material, RenderOptions, Renderer, Scene, View,
+};
+use crate::{Error, Result};
+
+/// How exported frames look.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderSettings {
+    pub view: View,
+    pub width: u32,
+    pub height: u32,
+    /// 4 for exports (smooth edges), 1 for golden tests.
+    pub msaa_samples: u32,
+    /// Draw the text and legends.
+    pub overlay: bool,
+    /// Draw the ligaments.
+    pub ligaments: bool,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        RenderSettings {
+            view: View::Lateral,
+            width: 1280,
+            height: 720,
+            msaa_samples: 4,
+            overlay: true,
+            ligaments: true,
+        }
+    }
+}
+
+/// The tops of the two colour scales, fixed for a whole sequence so that colours compare
+/// between frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ColourScales {
+    pub max_force_n: f32,
+    pub max_penetration_mm: f32,
+}
+
+/// Smallest scale tops: a sequence with no tension or no contact still gets a legend.
+const MIN_FORCE_N: f32 = 10.0;
+const MIN_PENETRATION_MM: f32 = 0.1;
+
+impl ColourScales {
+    /// The largest tension and penetration over `frames`, each rounded up to a round number
+    /// (1, 2, 2.5 or 5 × 10^k).
+    pub fn of_frames(frames: &[FrameContent]) -> ColourScales {
+        let max_force = frames
+            .iter()
+            .flat_map(|f| &f.ligament_forces_n)
+            .fold(0.0f64, |m, &v| m.max(v)) as f32;
+        let max_depth = frames
+            .iter()
+            .flat_map(|f| f.penetration_mm.iter().flatten())
+            .fold(0.0f32, |m, &v| m.max(v));
+        ColourScales {
+            max_force_n: round_up(max_force.max(MIN_FORCE_N)),
+            max_penetration_mm: round_up(max_depth.max(MIN_PENETRATION_MM)),
+        }
+    }
+}
+
+/// The smallest of 1, 2, 2.5, 5 × 10^k not below `v` (> 0).
+pub fn round_up(v: f32) -> f32 {
+    let decade = 10f32.powf(v.log10().floor());
+    [1.0, 2.0, 2.5, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * decade)
+        .find(|&c| c >= v * (1.0 - 1e-6))
+        .unwrap_or(10.0 * decade)
+}
+
+/// The scene of `model` for export: the tibial plates coloured by penetration up to
+/// `scales.max_penetration_mm` (their base colour where there is no contact), ligaments up
+/// to `scales.max_force_n`.
+pub fn export_scene(model: &KneeModel, scales: &ColourScales) -> Result<Scene> {
+    if model.meshes.is_empty() {
+        return Err(Error::invalid("the model has no meshes to render"));
+    }
+    let mut scene = Scene::from_model(model);
+    scene.max_force_n = scales.max_force_n;
+    for compartment in Compartment::ALL {
+        if let Some(i) = scene.mesh_index(compartment.structure().name()) {
+            let n = scene.meshes[i].vertices.len();
+            scene.meshes[i].material = Material::Cartilage {
+                scalar: Some(vec![0.0; n]),
+                scalar_max: scales.max_penetration_mm,
+            };
+        }
+    }
+    Ok(scene)
+}
+
+/// Bounds of every mesh over all the frames' poses (each mesh's box carried by its body's
+/// pose), so that one camera frames the whole sequence.
+pub fn sequence_bounds(scene: &Scene, states: &[FrameState]) -> Option<Bounds> {
+    let mut corners = Vec::new();
+    for mesh in &scene.meshes {
+        let Some(b) = Bounds::of_points(&mesh.vertices) else {
+            continue;
+        };
+        let box_corners: Vec<[f32; 3]> = (0..8)
+            .map(|i| {
+                [0, 1, 2].map(|axis| {
+                    if i >> axis & 1 == 0 {
+                        b.min[axis]
+                    } else {
+                        b.max[axis]
+                    }
+                })
+            })
+            .collect();
+        corners.extend_from_slice(&box_corners);
+        for state in states {
+            let m = state.transform(mesh.body);
+            corners.extend(box_corners.iter().map(|p| apply(&m, p)));
+        }
+    }
+    Bounds::of_points(&corners)
+}
+
+fn apply(m: &Transform, p: &[f32; 3]) -> [f32; 3] {
+    [0, 1, 2].map(|r| m[0][r] * p[0] + m[1][r] * p[1] + m[2][r] * p[2] + m[3][r])
+}
+
+/// The [`FrameState`] of one frame: poses, tension of every ligament (hidden when
+/// `ligaments` is false) and the plates' penetration.
+pub fn frame_state(
+    model: &KneeModel,
+    scene: &Scene,
+    frame: &FrameContent,
+    ligaments: bool,
+) -> FrameState {
+    let mut state = FrameState::posed(model, &frame.poses, &frame.ligament_forces_n);
+    for line in &mut state.ligaments {
+        line.visible = ligaments;
+    }
+    for compartment in Compartment::ALL {
+        if let Some(i) = scene.mesh_index(compartment.structure().name()) {
+            let values = &frame.penetration_mm[compartment.index()];
+            if values.len() == scene.meshes[i].vertices.len() {
+                state.scalars.push((i, values.clone()));
+            }
+        }
+    }
+    state
+}
+
+/// The overlay of one frame.
+pub fn frame_overlay(frame: &FrameContent, scales: &ColourScales, ligaments: bool) -> Overlay {
+    let mut legends = vec![Legend {
+        title: "penetration".into(),
+        max: scales.max_penetration_mm,
+        unit: "mm",
+        swatch: Some(("no contact", CARTILAGE_SRGB)),
+    }];
+    if ligaments {
+        legends.push(Legend {
+            title: "ligament tension".into(),
+            max: scales.max_force_n,
+            unit: "N",
+            swatch: Some(("slack", SLACK_SRGB)),
+        });
+    }
+    Overlay {
+        lines: vec![
+            format!("flexion {:.1}°", frame.flexion_deg),
+            frame.caption.clone(),
+        ],
+        legends,
+    }
+}
+
+/// A renderer for one model's export: the scene uploaded once, one camera for the sequence.
+#[derive(Debug)]
+pub struct FrameRenderer {
+    renderer: Renderer,
+    scene: Scene,
+    camera: Camera,
+    scales: ColourScales,
+    settings: RenderSettings,
+}
+
+impl FrameRenderer {
+    /// Upload the model and frame the camera on all of `frames`.
+    pub fn new(
+        gpu: &GpuDevice,
+        model: &KneeModel,
+        frames: &[FrameContent],
+        settings: &RenderSettings,
+    ) -> Result<FrameRenderer> {
+        crate::render::readback::check_size(settings.width, settings.height)?;
+        let scales = ColourScales::of_frames(frames);
+        let scene = export_scene(model, &scales)?;
+        let states: Vec<FrameState> = frames
+            .iter()
+            .map(|f| FrameState::posed(model, &f.poses, &[]))
+            .collect();
+        let bounds = sequence_bounds(&scene, &states)
+            .ok_or_else(|| Error::invalid("the model's meshes have no vertices"))?;
+        let camera = Camera::preset(settings.view, &bounds, scene.lateral);
+        let options = RenderOptions {
+            msaa_samples: settings.msaa_samples,
+        };
+        Ok(FrameRenderer {
+            renderer: Renderer::with_options(gpu, &scene, &options)?,
+            scene,
+            camera,
+            scales,
+            settings: settings.clone(),
+        })
+    }
+
+    pub fn scales(&self) -> &ColourScales {
+        &self.scales
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// Render `frame`, read it back and draw its overlay.
+    pub fn render(&mut self, model: &KneeModel, frame: &FrameContent) -> Result<RgbaImage> {
+        let state = frame_state(model, &self.scene, frame, self.settings.ligaments);
+        let mut image = self.renderer.render(
+            &state,
+            &self.camera,
+            self.settings.width,
+            self.settings.height,
+        )?;
+        if self.settings.overlay {
+            frame_overlay(frame, &self.scales, self.settings.ligaments).draw(&mut image);
+        }
+        Ok(image)
+    }
+}
+
+/// Render `frames` of `model` into a PNG sequence (and a movie) on `gpu`.
+pub fn render_sequence(
+    gpu: &GpuDevice,
+    model: &KneeModel,
+    frames: &[FrameContent],
+    settings: &RenderSettings,
+    target: &SequenceTarget,
+    progress: &dyn Fn(usize, usize),
+) -> Result<SequenceReport> {
+    super::frames::check_target(target)?;
+    let mut renderer = FrameRenderer::new(gpu, model, frames, settings)?;
+    write_sequence(
+        target,
+        frames.len(),
+        (settings.width, settings.height),
+        |i| renderer.render(model, &frames[i]),
+        progress,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scale_tops_round_up_to_round_numbers() {
+        assert_eq!(round_up(1.0), 1.0);
+        assert_eq!(round_up(1.3), 2.0);
+        assert_eq!(round_up(2.2), 2.5);
+        assert_eq!(round_up(3.0), 5.0);
+        assert_eq!(round_up(7.0), 10.0);
+        assert_eq!(round_up(120.0), 200.0);
+        assert!((round_up(0.42) - 0.5).abs() < 1e-6);
+        assert!((round_up(0.05) - 0.05).abs() < 1e-6);
+    }
+}
