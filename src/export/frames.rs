@@ -49,6 +49,16 @@ pub fn check_target(target: &SequenceTarget) -> Result<()> {
     if let Some(movie) = &target.movie {
         let format = super::movie::MovieFormat::of_path(movie)?;
         format.check_available(movie)?;
+        let parent = match movie.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        if !parent.is_dir() {
+            return Err(Error::file(
+                movie,
+                format!("its directory {} does not exist", parent.display()),
+            ));
+        }
         let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
         if absolute(movie).starts_with(absolute(&target.frames_dir)) {
             return Err(Error::file(

@@ -127,8 +127,16 @@ async fn select_adapter(
     choice: &AdapterChoice,
 ) -> Result<wgpu::Adapter> {
     let wanted = || {
+        let environment: Vec<String> = ["WGPU_BACKEND", "WGPU_ADAPTER_NAME"]
+            .into_iter()
+            .filter_map(|name| Some(format!("{name}={}", std::env::var(name).ok()?)))
+            .collect();
         format!(
-            "backends {:?}{}",
+            "{}backends {:?}{}",
+            environment
+                .iter()
+                .map(|e| format!("{e}, "))
+                .collect::<String>(),
             choice.backends,
             choice
                 .name_contains
