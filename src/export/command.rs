@@ -6,9 +6,10 @@ use std::path::{Path, PathBuf};
 use super::content::{FlexionSweep, FrameMechanics};
 use super::frames::{SequenceReport, SequenceTarget, check_target};
 use super::movie::FPS_RANGE;
-use super::render::{RenderSettings, render_sequence};
+use super::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
 use crate::render::{GpuDevice, View};
+use crate::trajectory::Trajectory;
 use crate::{Error, Result};
 
 /// Default sweep without `--flexion` or `--simulated`: 0° to 90° in 1° steps, the range the
@@ -31,7 +32,7 @@ pub struct RenderArgs {
     pub simulated: Option<PathBuf>,
     /// Flexion angles FROM:TO:STEP in degrees [default: 0:90:1]. Until the solver lands
     /// these are rigid rotations of the tibia about the femoral flexion axis, the other
-    /// joint coordinates held at the MRI pose's.
+    /// joint coordinates held at the MRI pose's (not equilibria).
     #[arg(long, value_name = "FROM:TO:STEP")]
     pub flexion: Option<FlexionSweep>,
     /// Camera: lateral, anterior, posterior, medial, superior or isometric.
@@ -90,18 +91,11 @@ pub fn run(
     }
     let gpu = GpuDevice::headless()?;
     let model = load_model(args.model.as_deref())?;
-    let mut mechanics = FrameMechanics::new(&model)?;
-    let frames = match &args.simulated {
-        // HOOK(trajectory): `Trajectory::read_dir(dir)` and its states' poses, tensions and
-        // penetration, once src/trajectory.rs lands on main.
-        Some(dir) => {
-            return Err(Error::file(
-                dir,
-                "reading simulation output needs kneesim's trajectory reader, which this build \
-                 does not have yet; use --flexion FROM:TO:STEP",
-            ));
-        }
-        None => mechanics.sweep_frames(&model, &args.flexion.unwrap_or(DEFAULT_SWEEP))?,
+    let trajectory = match &args.simulated {
+        Some(dir) => Trajectory::read_dir(dir)?,
+        // HOOK(solver): the solver's passive flexion replaces the rigid rotation.
+        None => FrameMechanics::new(&model)?
+            .rigid_flexion(&model, &args.flexion.unwrap_or(DEFAULT_SWEEP))?,
     };
     let settings = RenderSettings {
         view: args.view,
@@ -111,5 +105,5 @@ pub fn run(
         ligaments: !args.no_ligaments,
         ..RenderSettings::default()
     };
-    render_sequence(&gpu, &model, &frames, &settings, &target, progress)
+    render_trajectory(&gpu, &model, &trajectory, &settings, &target, progress)
 }

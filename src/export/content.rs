@@ -1,16 +1,20 @@
 //! What one exported frame shows — body poses, ligament tensions, per-vertex penetration of
-//! the tibial plates, its flexion angle and protocol step — computed from a model at a pose.
-//! GPU-free: the renderer turns a [`FrameContent`] into pixels (`export::render`).
+//! the tibial plates, its flexion angle and protocol step — from a [`Trajectory`] state and
+//! the model. GPU-free: the renderer turns a [`FrameContent`] into pixels
+//! (`export::render`).
 
 use std::str::FromStr;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 
-use crate::anatomy::frames::BoneFrame;
+use crate::analysis::kinematics_csv::Phase;
 use crate::anatomy::jcs;
-use crate::mechanics::contact::{BodyPoses, DepthRate, TibiofemoralContact};
+use crate::mechanics::contact::{BodyPoses, DepthRate, PatchContact, TibiofemoralContact};
 use crate::mechanics::ligament::{LigamentParameters, ligament_state, path_length_mm};
 use crate::model::{Body, KneeModel};
+use crate::trajectory::{
+    ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State, Trajectory,
+};
 use crate::{Error, Result, bail};
 
 /// Most frames one sweep may ask for: a typo like `0:90:0.0001` should fail, not fill a disk.
@@ -91,34 +95,15 @@ pub struct FrameContent {
     pub penetration_mm: [Vec<f32>; 2],
 }
 
-/// The anatomical frames of a model's femur and tibia at the MRI pose, from `model.toml`.
-pub fn model_bone_frames(model: &KneeModel) -> Result<[BoneFrame; 2]> {
-    // The lead's `trajectory::ModelFrames::of` replaces this once it lands.
-    let frame = |name: &str| -> Result<BoneFrame> {
-        let entry = model.file.frames.get(name).ok_or_else(|| {
-            Error::invalid(format!(
-                "the model has no {name} frame in model.toml (re-import it)"
-            ))
-        })?;
-        BoneFrame::from_axes(
-            Point3::from(entry.origin_mm),
-            Vector3::from(entry.x_axis),
-            Vector3::from(entry.y_axis),
-            Vector3::from(entry.z_axis),
-        )
-        .map_err(|e| Error::invalid(format!("model.toml {name} frame: {e}")))
-    };
-    Ok([frame("femur")?, frame("tibia")?])
-}
-
-/// What a frame needs from the model's mechanics: the contact model (for penetration) and
-/// each ligament's law (for tension), built once per export.
+/// What frames need from the model's mechanics: the contact model (to recompute
+/// penetration a state does not carry) and each ligament's law (for the rigid-flexion hook),
+/// built once per export.
 #[derive(Debug)]
 pub struct FrameMechanics {
     contact: TibiofemoralContact,
     /// `None` for a disabled ligament (it carries no force).
     ligaments: Vec<Option<LigamentParameters>>,
-    frames: [BoneFrame; 2],
+    frames: ModelFrames,
 }
 
 impl FrameMechanics {
@@ -144,21 +129,168 @@ impl FrameMechanics {
         Ok(FrameMechanics {
             contact: TibiofemoralContact::from_model(model)?,
             ligaments,
-            frames: model_bone_frames(model)?,
+            frames: ModelFrames::of(model)?,
         })
     }
 
-    /// Tension of each ligament (N) with the bodies at `poses`; 0 for a disabled one.
-    pub fn ligament_forces_n(&self, model: &KneeModel, poses: &BodyPoses) -> Result<Vec<f64>> {
+    /// Per-vertex penetration of both tibial plates (mm) at `poses`, from the contact model
+    /// (quasi-static; about 1 ms), with the patches it came from.
+    pub fn contact_at(&mut self, poses: &BodyPoses) -> Result<[PatchContact; 2]> {
+        self.contact.evaluate(
+            poses,
+            &Point3::origin(),
+            [DepthRate::Static, DepthRate::Static],
+        )
+    }
+
+    /// The frames of `trajectory`'s states. Ligament tensions come from the states (matched
+    /// to the model's ligaments by name); penetration from `State::penetration_mm`, or,
+    /// when a state does not carry it (read from disk), recomputed at the state's poses.
+    pub fn frames_of(
+        &mut self,
+        model: &KneeModel,
+        trajectory: &Trajectory,
+    ) -> Result<Vec<FrameContent>> {
+        if trajectory.side != model.file.side {
+            bail!(
+                "the simulation is of a {} knee, the model a {} one",
+                trajectory.side.name(),
+                model.file.side.name()
+            );
+        }
+        let columns: Vec<Option<usize>> = model
+            .file
+            .ligaments
+            .iter()
+            .map(|l| trajectory.ligament_index(&l.name))
+            .collect();
+        if let Some(missing) = model
+            .file
+            .ligaments
+            .iter()
+            .zip(&columns)
+            .find(|(l, c)| l.enabled && c.is_none())
+        {
+            bail!(
+                "the simulation has no ligament '{}' of the model (was it run on another model?)",
+                missing.0.name
+            );
+        }
+        let plate_sizes = [0, 1].map(|i| {
+            self.contact
+                .plate(crate::mechanics::contact::Compartment::ALL[i])
+                .mesh()
+                .vertices
+                .len()
+        });
+        let total = trajectory.states.len();
+        trajectory
+            .states
+            .iter()
+            .enumerate()
+            .map(|(i, state)| {
+                let poses = state.body_poses(&self.frames);
+                let ligament_forces_n = columns
+                    .iter()
+                    .map(|c| {
+                        c.and_then(|c| state.ligaments.get(c))
+                            .map_or(0.0, |s| s.force_n)
+                    })
+                    .collect();
+                let penetration_mm = match &state.penetration_mm {
+                    Some(p) if [0, 1].map(|i| p[i].len()) == plate_sizes => p.clone(),
+                    _ => self
+                        .contact_at(&poses)?
+                        .map(|p| p.penetration_mm.iter().map(|&d| d as f32).collect()),
+                };
+                Ok(FrameContent {
+                    step: state.step,
+                    flexion_deg: state.flexion_deg(),
+                    caption: format!("step {}/{total} · {}", i + 1, state.phase.name()),
+                    poses,
+                    ligament_forces_n,
+                    penetration_mm,
+                })
+            })
+            .collect()
+    }
+
+    /// HOOK(solver): a trajectory of rigid flexion — each angle of `sweep` with the other
+    /// five joint coordinates held at their MRI-pose values and the femur fixed, i.e. the
+    /// tibia turned about the femoral X axis. Not an equilibrium (`converged` is false, the
+    /// residuals NaN): the stand-in for `kneesim render --flexion` until `kneesim::solver`'s
+    /// passive flexion lands, which returns a [`Trajectory`] just like this one.
+    pub fn rigid_flexion(&mut self, model: &KneeModel, sweep: &FlexionSweep) -> Result<Trajectory> {
+        let side = model.file.side;
+        let ModelFrames { femur, tibia } = self.frames;
+        let mri = jcs::joint_coordinates(&femur, &tibia, side)?;
+        let states = sweep
+            .angles_deg()
+            .into_iter()
+            .enumerate()
+            .map(|(step, flexion_deg)| {
+                let coordinates = jcs::JointCoordinates {
+                    flexion: flexion_deg.to_radians(),
+                    ..mri
+                };
+                let poses = BodyPoses {
+                    femur: Isometry3::identity(),
+                    tibia: jcs::tibia_body_pose(
+                        &Isometry3::identity(),
+                        &femur,
+                        &tibia,
+                        &coordinates,
+                        side,
+                    ),
+                };
+                let tibia_frame = tibia.transformed(&poses.tibia);
+                let patches = self.contact_at(&poses)?;
+                Ok(State {
+                    step,
+                    cycle: 0,
+                    phase: Phase::Flexing,
+                    coordinates,
+                    clinical: jcs::clinical_translations(&femur, &tibia_frame)?,
+                    femur_frame: femur,
+                    tibia_frame,
+                    ligaments: self.ligament_samples(model, &poses)?,
+                    contact: [0, 1].map(|i| contact_summary(&patches[i])),
+                    penetration_mm: Some(
+                        patches.map(|p| p.penetration_mm.iter().map(|&d| d as f32).collect()),
+                    ),
+                    load: ExternalLoad::default(),
+                    converged: false,
+                    iterations: 0,
+                    residual_force_n: f64::NAN,
+                    residual_moment_nmm: f64::NAN,
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(Trajectory {
+            side,
+            ligaments: model
+                .file
+                .ligaments
+                .iter()
+                .map(|l| l.name.clone())
+                .collect(),
+            states,
+        })
+    }
+
+    /// Length, strain and tension of each of the model's ligaments with the bodies at
+    /// `poses` (a disabled one: its length, no strain or force).
+    fn ligament_samples(
+        &self,
+        model: &KneeModel,
+        poses: &BodyPoses,
+    ) -> Result<Vec<LigamentSample>> {
         model
             .file
             .ligaments
             .iter()
             .zip(&self.ligaments)
             .map(|(ligament, params)| {
-                let Some(params) = params else {
-                    return Ok(0.0);
-                };
                 let path: Vec<Point3<f64>> = ligament
                     .path
                     .iter()
@@ -170,82 +302,30 @@ impl FrameMechanics {
                         pose * Point3::from(a.position_mm)
                     })
                     .collect();
-                ligament_state(&path, params)
-                    .map(|s| s.force_n)
-                    .map_err(|e| Error::invalid(format!("ligament '{}': {e}", ligament.name)))
+                let Some(params) = params else {
+                    return Ok(LigamentSample {
+                        length_mm: path_length_mm(&path),
+                        ..LigamentSample::default()
+                    });
+                };
+                let state = ligament_state(&path, params)
+                    .map_err(|e| Error::invalid(format!("ligament '{}': {e}", ligament.name)))?;
+                Ok(LigamentSample {
+                    length_mm: state.length_mm,
+                    strain: state.strain,
+                    force_n: state.force_n,
+                })
             })
             .collect()
     }
+}
 
-    /// Per-vertex penetration of both tibial plates (mm) at `poses`, from the contact model
-    /// (quasi-static; about 1 ms).
-    pub fn penetration_mm(&mut self, poses: &BodyPoses) -> Result<[Vec<f32>; 2]> {
-        let patches = self.contact.evaluate(
-            poses,
-            &Point3::origin(),
-            [DepthRate::Static, DepthRate::Static],
-        )?;
-        Ok(patches.map(|p| p.penetration_mm.iter().map(|&d| d as f32).collect()))
-    }
-
-    /// HOOK(solver): the poses at `flexion_deg` with the other five joint coordinates held
-    /// at their MRI-pose values and the femur fixed — a rotation of the tibia about the
-    /// femoral X axis, not an equilibrium. Replace by the solver's passive-flexion states
-    /// (`kneesim::solver`) when it lands; `kneesim render --flexion` says it is this.
-    pub fn poses_at_flexion(&self, model: &KneeModel, flexion_deg: f64) -> Result<BodyPoses> {
-        let [femur, tibia] = &self.frames;
-        let side = model.file.side;
-        let mut coordinates = jcs::joint_coordinates(femur, tibia, side)?;
-        coordinates.flexion = flexion_deg.to_radians();
-        let identity = nalgebra::Isometry3::identity();
-        Ok(BodyPoses {
-            femur: identity,
-            tibia: jcs::tibia_body_pose(&identity, femur, tibia, &coordinates, side),
-        })
-    }
-
-    /// The MRI pose's flexion angle (degrees).
-    pub fn mri_flexion_deg(&self, model: &KneeModel) -> Result<f64> {
-        let [femur, tibia] = &self.frames;
-        Ok(jcs::joint_coordinates(femur, tibia, model.file.side)?.flexion_deg())
-    }
-
-    /// A frame at `poses`, ligament tensions and penetration computed there.
-    pub fn frame_at(
-        &mut self,
-        model: &KneeModel,
-        poses: BodyPoses,
-        step: usize,
-        flexion_deg: f64,
-        caption: String,
-    ) -> Result<FrameContent> {
-        Ok(FrameContent {
-            step,
-            flexion_deg,
-            caption,
-            ligament_forces_n: self.ligament_forces_n(model, &poses)?,
-            penetration_mm: self.penetration_mm(&poses)?,
-            poses,
-        })
-    }
-
-    /// The frames of a flexion sweep at the [`FrameMechanics::poses_at_flexion`] poses.
-    pub fn sweep_frames(
-        &mut self,
-        model: &KneeModel,
-        sweep: &FlexionSweep,
-    ) -> Result<Vec<FrameContent>> {
-        let angles = sweep.angles_deg();
-        let total = angles.len();
-        angles
-            .iter()
-            .enumerate()
-            .map(|(step, &flexion_deg)| {
-                let poses = self.poses_at_flexion(model, flexion_deg)?;
-                let caption = format!("step {}/{total} · rigid flexion", step + 1);
-                self.frame_at(model, poses, step, flexion_deg, caption)
-            })
-            .collect()
+fn contact_summary(patch: &PatchContact) -> ContactSummary {
+    ContactSummary {
+        force_n: patch.force_on_tibia_n.norm(),
+        max_penetration_mm: patch.max_penetration_mm,
+        area_mm2: patch.contact_area_mm2,
+        centre_of_pressure_mm: patch.centre_of_pressure_mm,
     }
 }
 

@@ -5,7 +5,7 @@
 
 use image::RgbaImage;
 
-use super::content::FrameContent;
+use super::content::{FrameContent, FrameMechanics};
 use super::frames::{SequenceReport, SequenceTarget, write_sequence};
 use super::overlay::{Legend, Overlay};
 use crate::mechanics::contact::Compartment;
@@ -14,6 +14,7 @@ use crate::render::scene::{CARTILAGE_SRGB, SLACK_SRGB, Transform};
 use crate::render::{
     Bounds, Camera, FrameState, GpuDevice, Material, RenderOptions, Renderer, Scene, View,
 };
+use crate::trajectory::Trajectory;
 use crate::{Error, Result};
 
 /// How exported frames look.
@@ -251,6 +252,21 @@ impl FrameRenderer {
         }
         Ok(image)
     }
+}
+
+/// Render every state of `trajectory` (a simulation of `model`) into a PNG sequence (and a
+/// movie) on `gpu`: the library function behind `kneesim render`.
+pub fn render_trajectory(
+    gpu: &GpuDevice,
+    model: &KneeModel,
+    trajectory: &Trajectory,
+    settings: &RenderSettings,
+    target: &SequenceTarget,
+    progress: &dyn Fn(usize, usize),
+) -> Result<SequenceReport> {
+    super::frames::check_target(target)?;
+    let frames = FrameMechanics::new(model)?.frames_of(model, trajectory)?;
+    render_sequence(gpu, model, &frames, settings, target, progress)
 }
 
 /// Render `frames` of `model` into a PNG sequence (and a movie) on `gpu`.
