@@ -49,16 +49,6 @@ pub fn check_target(target: &SequenceTarget) -> Result<()> {
     if let Some(movie) = &target.movie {
         let format = super::movie::MovieFormat::of_path(movie)?;
         format.check_available(movie)?;
-        let parent = match movie.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p,
-            _ => Path::new("."),
-        };
-        if !parent.is_dir() {
-            return Err(Error::file(
-                movie,
-                format!("its directory {} does not exist", parent.display()),
-            ));
-        }
         let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
         if absolute(movie).starts_with(absolute(&target.frames_dir)) {
             return Err(Error::file(
@@ -69,12 +59,22 @@ pub fn check_target(target: &SequenceTarget) -> Result<()> {
                 ),
             ));
         }
+        let parent = match movie.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        if !parent.is_dir() {
+            return Err(Error::file(
+                movie,
+                format!("its directory {} does not exist", parent.display()),
+            ));
+        }
     }
     Ok(())
 }
 
-/// Encode one frame as PNG at `path` (fdeflate's fast mode with adaptive filtering: about
-/// as small as the default level at a fraction of the time for rendered images).
+/// Encode one frame as PNG at `path`, with the png crate's fast (fdeflate) compression and
+/// adaptive filtering so that encoding keeps up with rendering (`benches/render.rs`).
 pub fn write_png(path: &Path, image: &RgbaImage) -> Result<()> {
     let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
     let mut out = std::io::BufWriter::new(file);
