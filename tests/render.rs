@@ -435,3 +435,331 @@ fn msaa_renders_the_same_scene() {
     assert!(near(image.get_pixel(W / 2, H / 2), SLACK_SRGB, 2));
     assert!(Renderer::with_options(gpu(), &scene, &RenderOptions { msaa_samples: 3 }).is_err());
 }
+
+// --- the embedded knee through flexion ----------------------------------------------------
+// Poses from the rigid-flexion hook (anatomy::jcs at 0°, 45°, 90°, the other coordinates held
+// at the MRI pose's) until the solver's passive flexion replaces them.
+
+use kneesim::export::content::{FlexionSweep, FrameContent, FrameMechanics};
+use kneesim::export::render::{FrameRenderer, RenderSettings, frame_state};
+use kneesim::mechanics::contact::{BodyPoses, Compartment};
+
+/// The knee at 0°, 45° and 90°, with tensions and penetration there.
+fn flexion_frames() -> &'static [FrameContent] {
+    static FRAMES: OnceLock<Vec<FrameContent>> = OnceLock::new();
+    FRAMES.get_or_init(|| {
+        let sweep: FlexionSweep = "0:90:45".parse().unwrap();
+        let mut mechanics = FrameMechanics::new(knee()).unwrap();
+        let trajectory = mechanics.rigid_flexion(knee(), &sweep).unwrap();
+        mechanics.frames_of(knee(), &trajectory).unwrap()
+    })
+}
+
+/// Golden-test settings: no MSAA, no overlay (its own test is in tests/export.rs).
+fn golden_settings(view: View) -> RenderSettings {
+    RenderSettings {
+        view,
+        width: W,
+        height: H,
+        msaa_samples: 1,
+        overlay: false,
+        ligaments: true,
+    }
+}
+
+#[test]
+fn embedded_knee_at_0_45_90_degrees_lateral_and_anterior() {
+    let frames = flexion_frames();
+    for view in [View::Lateral, View::Anterior] {
+        let mut renderer =
+            FrameRenderer::new(gpu(), knee(), frames, &golden_settings(view)).unwrap();
+        let mut bone_centroids = Vec::new();
+        for frame in frames {
+            let image = renderer.render(knee(), frame).unwrap();
+            let name = format!("knee_{:.0}deg_{}", frame.flexion_deg, view.name());
+            for (x, y) in [(0, 0), (W - 1, 0), (0, H - 1), (W - 1, H - 1)] {
+                let p = image.get_pixel(x, y);
+                assert!(near(p, BACKGROUND_SRGB, 1), "{name}: corner {p:?}");
+            }
+            let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+            for (x, y, p) in image.enumerate_pixels() {
+                if is_bone(p) {
+                    sx += f64::from(x);
+                    sy += f64::from(y);
+                    n += 1.0;
+                }
+            }
+            assert!(n > 2000.0, "{name}: {n} bone pixels");
+            bone_centroids.push((sx / n, sy / n));
+            assert_snapshot(&name, &image);
+        }
+        // Flexing swings the tibia: in the lateral view the bone moves across the image; in
+        // the anterior view the tibia turns towards the camera's axis, so less shifts sideways.
+        let shift =
+            |a: (f64, f64), b: (f64, f64)| ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt();
+        let moved = shift(bone_centroids[0], bone_centroids[2]);
+        if view == View::Lateral {
+            assert!(
+                moved > 5.0,
+                "lateral: bone centroid moved {moved} px from 0° to 90°"
+            );
+        }
+    }
+}
+
+/// Every ligament of the knee at each angle, drawn alone: slack ones neutral grey, taut
+/// ones the CPU colormap's colour of force / max.
+#[test]
+fn knee_ligaments_are_grey_when_slack_and_colormapped_when_taut() {
+    let frames = flexion_frames();
+    let settings = golden_settings(View::Lateral);
+    let knee_renderer = FrameRenderer::new(gpu(), knee(), frames, &settings).unwrap();
+    let camera = *knee_renderer.camera();
+    let max_force_n = knee_renderer.scales().max_force_n;
+    let scene = Scene {
+        max_force_n,
+        ..Scene::default()
+    };
+    let mut renderer = Renderer::new(gpu(), &scene).unwrap();
+    let (mut slack, mut taut) = (0, 0);
+    for frame in frames {
+        let all = FrameState::posed(knee(), &frame.poses, &frame.ligament_forces_n);
+        let mut segment = 0;
+        for (i, ligament) in knee().file.ligaments.iter().enumerate() {
+            let force_n = frame.ligament_forces_n[i];
+            let line = all.ligaments[segment];
+            segment += ligament.path.len() - 1;
+            let alone = FrameState {
+                ligaments: vec![line],
+                ..FrameState::default()
+            };
+            let image = renderer.render(&alone, &camera, W, H).unwrap();
+            let mid = [0, 1, 2].map(|c| 0.5 * (line.from[c] + line.to[c]));
+            let (px, py) = pixel_of(&camera, mid);
+            let want = if force_n > 0.0 {
+                taut += 1;
+                Colormap::Turbo.srgb8(force_n as f32 / max_force_n)
+            } else {
+                slack += 1;
+                SLACK_SRGB
+            };
+            let found = (px.saturating_sub(1)..=px + 1)
+                .flat_map(|x| (py.saturating_sub(1)..=py + 1).map(move |y| (x, y)))
+                .any(|(x, y)| near(image.get_pixel(x, y), want, 3));
+            assert!(
+                found,
+                "{} at {}°: {force_n:.1} N should be {want:?} near ({px}, {py}), is {:?}",
+                ligament.name,
+                frame.flexion_deg,
+                image.get_pixel(px, py)
+            );
+        }
+    }
+    assert!(
+        slack > 0 && taut > 0,
+        "{slack} slack and {taut} taut: both kinds checked"
+    );
+}
+
+#[test]
+fn hidden_ligaments_leave_no_pixels() {
+    let frame = &flexion_frames()[1];
+    let settings = golden_settings(View::Lateral);
+    let mut shown = FrameRenderer::new(gpu(), knee(), flexion_frames(), &settings).unwrap();
+    let mut hidden = FrameRenderer::new(
+        gpu(),
+        knee(),
+        flexion_frames(),
+        &RenderSettings {
+            ligaments: false,
+            ..settings
+        },
+    )
+    .unwrap();
+    let with = shown.render(knee(), frame).unwrap();
+    let without = hidden.render(knee(), frame).unwrap();
+    assert_snapshot("knee_45deg_lateral_ligaments_off", &without);
+    // The same scene with no ligament lines at all is pixel for pixel the hidden render.
+    let mut bare = frame_state(knee(), shown.scene(), frame, true);
+    bare.ligaments.clear();
+    let mut renderer = Renderer::new(gpu(), shown.scene()).unwrap();
+    let none = renderer.render(&bare, shown.camera(), W, H).unwrap();
+    assert_eq!(none, without, "hidden ligaments drew something");
+    let differing = with
+        .pixels()
+        .zip(without.pixels())
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(
+        differing > 100,
+        "the shown ligaments cover {differing} pixels"
+    );
+}
+
+#[test]
+fn bones_only() {
+    let mut scene = Scene::from_model(knee());
+    scene.meshes.retain(|m| m.material == Material::Bone);
+    assert_eq!(scene.meshes.len(), 4, "femur, tibia, fibula, patella");
+    let camera = Camera::framing(View::Lateral, &scene);
+    let mut renderer = Renderer::new(gpu(), &scene).unwrap();
+    let image = renderer
+        .render(&FrameState::default(), &camera, W, H)
+        .unwrap();
+    assert_snapshot("knee_bones_only_lateral", &image);
+    // Without MSAA every pixel is background or lit ivory: no cartilage, no ligament.
+    let stray: Vec<_> = image
+        .enumerate_pixels()
+        .filter(|(_, _, p)| !near(p, BACKGROUND_SRGB, 1) && !is_bone(p))
+        .take(5)
+        .collect();
+    assert!(stray.is_empty(), "{stray:?}");
+    assert!(image.pixels().filter(|p| is_bone(p)).count() > 5000);
+}
+
+/// The tibia pushed 1.5 mm up into the femur at the MRI pose: a penetration field known from
+/// the contact model, shown on the plates from above. Each compartment's hot end sits over its
+/// centre of pressure.
+#[test]
+fn penetration_heatmap_is_hot_over_the_contact() {
+    let model = knee();
+    let mut mechanics = FrameMechanics::new(model).unwrap();
+    let tibia_z = kneesim::trajectory::ModelFrames::of(model)
+        .unwrap()
+        .tibia
+        .axis_z();
+    let poses = BodyPoses {
+        tibia: nalgebra::Isometry3::translation(1.5 * tibia_z.x, 1.5 * tibia_z.y, 1.5 * tibia_z.z),
+        ..BodyPoses::identity()
+    };
+    let patches = mechanics.contact_at(&poses).unwrap();
+    for patch in &patches {
+        assert!(
+            patch.max_penetration_mm > 0.5,
+            "{}",
+            patch.max_penetration_mm
+        );
+    }
+    let frame = FrameContent {
+        step: 0,
+        flexion_deg: 0.0,
+        caption: String::new(),
+        poses,
+        ligament_forces_n: vec![0.0; model.file.ligaments.len()],
+        penetration_mm: patches
+            .clone()
+            .map(|p| p.penetration_mm.iter().map(|&d| d as f32).collect()),
+    };
+    let max_mm = patches
+        .iter()
+        .map(|p| p.max_penetration_mm)
+        .fold(0.0, f64::max) as f32;
+    let mut scene = kneesim::export::render::export_scene(
+        model,
+        &kneesim::export::render::ColourScales {
+            max_force_n: 100.0,
+            max_penetration_mm: max_mm,
+        },
+    )
+    .unwrap();
+    let plates = Compartment::ALL.map(|c| c.structure().name());
+    scene.meshes.retain(|m| plates.contains(&m.name.as_str()));
+    let mut state = frame_state(model, &scene, &frame, false);
+    state.ligaments.clear();
+    let camera = Camera::framing(View::Superior, &scene);
+    let mut renderer = Renderer::new(gpu(), &scene).unwrap();
+    let image = renderer.render(&state, &camera, W, H).unwrap();
+    assert_snapshot("heatmap_contact_superior", &image);
+    // Contact pixels: any colormap colour that is not the plain cartilage's; the hot ones:
+    // red-dominated (upper half of Turbo).
+    let cops: Vec<(u32, u32)> = patches
+        .iter()
+        .map(|p| {
+            let c = p.centre_of_pressure_mm.unwrap();
+            pixel_of(&camera, [c.x as f32, c.y as f32, c.z as f32])
+        })
+        .collect();
+    let split = f64::from(cops[0].0 + cops[1].0) / 2.0;
+    for (c, &(cx, cy)) in cops.iter().enumerate() {
+        let side = |x: u32| (f64::from(x) < split) == (f64::from(cx) < split);
+        let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+        for (x, y, p) in image.enumerate_pixels() {
+            let [r, g, b] = [p[0], p[1], p[2]].map(i32::from);
+            if side(x) && r > b + 60 && r > g {
+                sx += f64::from(x);
+                sy += f64::from(y);
+                n += 1.0;
+            }
+        }
+        assert!(n > 10.0, "compartment {c}: {n} hot pixels");
+        let (hx, hy) = (sx / n, sy / n);
+        let distance = ((hx - f64::from(cx)).powi(2) + (hy - f64::from(cy)).powi(2)).sqrt();
+        assert!(
+            distance < 0.06 * f64::from(W),
+            "compartment {c}: hot centroid ({hx:.0}, {hy:.0}) is {distance:.0} px from the centre \
+             of pressure ({cx}, {cy})"
+        );
+    }
+    // The heat is local: most of the plates, away from the contact, keep the plain
+    // cartilage colour (the shader paints only positive penetration).
+    let plate = image
+        .pixels()
+        .filter(|p| !near(p, BACKGROUND_SRGB, 1))
+        .count();
+    let contact = image
+        .pixels()
+        .filter(|p| {
+            let [r, g, b] = [p[0], p[1], p[2]].map(i32::from);
+            r > b || g > b
+        })
+        .count();
+    assert!(plate > 2000, "{plate} plate pixels");
+    assert!(
+        contact * 2 < plate,
+        "{contact} of {plate} plate pixels in contact"
+    );
+}
+
+/// A wgpu validation error inside [`checked`] is a one-line kneesim error, not a panic, and
+/// the device keeps working afterwards.
+#[test]
+fn gpu_validation_errors_become_errors() {
+    let device = &gpu().device;
+    let e = kneesim::render::checked(device, "a zero-sized texture", || {
+        device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("zero"),
+            size: wgpu::Extent3d {
+                width: 0,
+                height: 16,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::Rgba8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING,
+            view_formats: &[],
+        })
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.starts_with("GPU error in a zero-sized texture: "), "{e}");
+    assert!(!e.contains('\n'), "{e}");
+    let ok = kneesim::render::checked(device, "a valid buffer", || {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: 16,
+            usage: wgpu::BufferUsages::UNIFORM,
+            mapped_at_creation: false,
+        })
+    });
+    assert!(ok.is_ok());
+    let image = render_to_image(
+        &ligament_scene(),
+        &FrameState::default(),
+        &front_camera(),
+        8,
+        8,
+    );
+    assert!(image.is_ok());
+}
