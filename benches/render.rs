@@ -1,8 +1,16 @@
-//! Cost of one 1280×720 frame of the embedded knee, rendered and read back (the loop body of
-//! a PNG sequence or a movie export), on whatever adapter the environment selects.
+//! Rendering and export of the embedded knee at 1280×720 on whatever adapter the environment
+//! selects: one frame rendered and read back (the loop body of a PNG sequence or a movie),
+//! one exported frame (MSAA 4 and the overlay), and a whole PNG sequence written to disk
+//! (rendering overlapped with parallel PNG encoding), reported in frames per second.
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use kneesim::export::content::{FlexionSweep, FrameMechanics};
+use kneesim::export::frames::SequenceTarget;
+use kneesim::export::render::{FrameRenderer, RenderSettings, render_sequence};
 use kneesim::render::{Camera, FrameState, GpuDevice, Renderer, Scene, View};
+
+/// Frames in the sequence benchmark: one second of movie at 24 fps.
+const SEQUENCE_FRAMES: usize = 24;
 
 fn frame_1280x720(c: &mut Criterion) {
     let (model, _) = kneesim::import::embedded_model().unwrap();
@@ -14,6 +22,50 @@ fn frame_1280x720(c: &mut Criterion) {
     c.bench_function("render_knee_1280x720_readback", |b| {
         b.iter(|| renderer.render(&frame, &camera, 1280, 720).unwrap())
     });
+
+    let sweep: FlexionSweep = format!("0:{}:1", SEQUENCE_FRAMES - 1).parse().unwrap();
+    let mut mechanics = FrameMechanics::new(&model).unwrap();
+    let trajectory = mechanics.rigid_flexion(&model, &sweep).unwrap();
+    let frames = mechanics.frames_of(&model, &trajectory).unwrap();
+    let settings = RenderSettings::default();
+    let mut exporter = FrameRenderer::new(&gpu, &model, &frames, &settings).unwrap();
+    c.bench_function("export_frame_1280x720_msaa4_overlay", |b| {
+        b.iter(|| {
+            exporter
+                .render(&model, &frames[SEQUENCE_FRAMES / 2])
+                .unwrap()
+        })
+    });
+    let image = exporter
+        .render(&model, &frames[SEQUENCE_FRAMES / 2])
+        .unwrap();
+    let png_dir = tempfile::tempdir().unwrap();
+    let png_path = png_dir.path().join("frame.png");
+    c.bench_function("encode_png_1280x720", |b| {
+        b.iter(|| kneesim::export::frames::write_png(&png_path, &image).unwrap())
+    });
+
+    let dir = tempfile::tempdir().unwrap();
+    let target = SequenceTarget {
+        frames_dir: dir.path().join("frames"),
+        movie: None,
+        fps: 24,
+    };
+    let mut group = c.benchmark_group("png_sequence_1280x720");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(SEQUENCE_FRAMES as u64));
+    for msaa_samples in [4, 1] {
+        let settings = RenderSettings {
+            msaa_samples,
+            ..settings.clone()
+        };
+        group.bench_function(format!("msaa{msaa_samples}"), |b| {
+            b.iter(|| {
+                render_sequence(&gpu, &model, &frames, &settings, &target, &|_, _| {}).unwrap()
+            })
+        });
+    }
+    group.finish();
 }
 
 criterion_group! {

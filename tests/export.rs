@@ -468,6 +468,7 @@ fn render_argument_errors_come_before_any_work() {
             "image size 0×720 is out of range",
         ),
         (vec!["--height", "9000"], vec![], "out of range"),
+        (vec!["--msaa", "2"], vec![], "--msaa 2: use 1 or 4"),
         (
             vec![
                 "--movie",

@@ -53,6 +53,9 @@ pub struct RenderArgs {
     /// Movie frame rate.
     #[arg(long, default_value_t = 24)]
     pub fps: u32,
+    /// Samples per pixel: 4 (smooth edges) or 1 (about twice as fast on a CPU rasteriser).
+    #[arg(long, default_value_t = 4)]
+    pub msaa: u32,
     /// Leave out the text and colour legends.
     #[arg(long)]
     pub no_overlay: bool,
@@ -70,6 +73,9 @@ pub fn run(
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
     crate::render::readback::check_size(args.width, args.height)?;
+    if ![1, 4].contains(&args.msaa) {
+        crate::bail!("--msaa {}: use 1 or 4 samples per pixel", args.msaa);
+    }
     let target = SequenceTarget {
         frames_dir: args.output.clone(),
         movie: args.movie.clone(),
@@ -101,9 +107,9 @@ pub fn run(
         view: args.view,
         width: args.width,
         height: args.height,
+        msaa_samples: args.msaa,
         overlay: !args.no_overlay,
         ligaments: !args.no_ligaments,
-        ..RenderSettings::default()
     };
     render_trajectory(&gpu, &model, &trajectory, &settings, &target, progress)
 }
