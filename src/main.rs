@@ -354,12 +354,18 @@ fn validate(
 
 #[cfg(feature = "gui")]
 fn render(args: &kneesim::export::command::RenderArgs) -> Result<()> {
-    let bar = progress_bar(0, "rendering frames");
-    let report = kneesim::export::command::run(args, load_model, &|done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })?;
-    bar.finish_and_clear();
+    let solving = progress_bar(0, "solving");
+    let rendering = progress_bar(0, "rendering frames");
+    fn follow(bar: &ProgressBar) -> impl Fn(usize, usize) + '_ {
+        |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    }
+    let report =
+        kneesim::export::command::run(args, load_model, &follow(&solving), &follow(&rendering))?;
+    solving.finish_and_clear();
+    rendering.finish_and_clear();
     println!(
         "{} frames written to {}",
         report.frames,

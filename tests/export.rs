@@ -219,7 +219,8 @@ fn overlay_legends_carry_the_colormap_and_text_is_drawn() {
     assert_eq!(scales, ColourScales::of_frames(&frames));
     let overlay = frame_overlay(&frames[1], &scales, true);
     assert_eq!(overlay.lines[0], "flexion 45.0°");
-    assert_eq!(overlay.lines[1], "step 2/3 · flexing");
+    // The rigid-flexion states are not equilibria, and the overlay says so.
+    assert_eq!(overlay.lines[1], "step 2/3 · flexing · not converged");
     assert_eq!(overlay.legends[1].max, scales.max_force_n);
     let layout = overlay.draw(&mut bare.clone());
     for legend in &layout.legends {
@@ -588,4 +589,36 @@ fn render_reads_a_simulation_directory() {
         errors,
         ["kneesim: error: the simulation is of a left knee, the model a right one"]
     );
+}
+
+#[test]
+fn render_solves_a_flexion_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("frames");
+    let (code, stdout, stderr) = kneesim(
+        &[
+            "render",
+            "--flexion",
+            "0:2:1",
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--msaa",
+            "1",
+            "-o",
+            frames.to_str().unwrap(),
+        ],
+        &[],
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("3 frames written to"), "{stdout}");
+    assert_eq!(entries(&frames).len(), 4);
+    let first = image::open(frames.join("frame_00000.png"))
+        .unwrap()
+        .to_rgba8();
+    let last = image::open(frames.join("frame_00002.png"))
+        .unwrap()
+        .to_rgba8();
+    assert_ne!(first, last, "the knee moved between 0° and 2°");
 }

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::content::{FlexionSweep, FrameMechanics};
+use super::content::{FlexionSweep, solved_flexion};
 use super::frames::{SequenceReport, SequenceTarget, check_target};
 use super::movie::FPS_RANGE;
 use super::render::{RenderSettings, render_trajectory};
@@ -30,9 +30,8 @@ pub struct RenderArgs {
     /// Simulation output directory (`kneesim simulate -o OUT`) whose states to render.
     #[arg(long, value_name = "OUT", conflicts_with = "flexion")]
     pub simulated: Option<PathBuf>,
-    /// Flexion angles FROM:TO:STEP in degrees [default: 0:90:1]. Until the solver lands
-    /// these are rigid rotations of the tibia about the femoral flexion axis, the other
-    /// joint coordinates held at the MRI pose's (not equilibria).
+    /// Flexion angles FROM:TO:STEP in degrees [default: 0:90:1], solved for quasi-static
+    /// equilibrium in order (passive flexion, paper §2.3.5).
     #[arg(long, value_name = "FROM:TO:STEP")]
     pub flexion: Option<FlexionSweep>,
     /// Camera: lateral, anterior, posterior, medial, superior or isometric.
@@ -65,11 +64,13 @@ pub struct RenderArgs {
 }
 
 /// Run `kneesim render`: check every argument and find the GPU before loading the model
-/// with `load_model(args.model)`, then compute the frames and write them. `progress(done,
-/// total)` follows the frames.
+/// with `load_model(args.model)`, then solve the sweep (or read the simulation) and write
+/// the frames. `solving(done, total)` follows the solved angles, `progress(done, total)`
+/// the rendered frames.
 pub fn run(
     args: &RenderArgs,
     load_model: impl FnOnce(Option<&Path>) -> Result<KneeModel>,
+    solving: &dyn Fn(usize, usize),
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
     crate::render::readback::check_size(args.width, args.height)?;
@@ -99,9 +100,15 @@ pub fn run(
     let model = load_model(args.model.as_deref())?;
     let trajectory = match &args.simulated {
         Some(dir) => Trajectory::read_dir(dir)?,
-        // HOOK(solver): the solver's passive flexion replaces the rigid rotation.
-        None => FrameMechanics::new(&model)?
-            .rigid_flexion(&model, &args.flexion.unwrap_or(DEFAULT_SWEEP))?,
+        None => {
+            let sweep = args.flexion.unwrap_or(DEFAULT_SWEEP);
+            let total = sweep.angles_deg().len();
+            let mut solved = 0;
+            solved_flexion(&model, &sweep, |_| {
+                solved += 1;
+                solving(solved, total);
+            })?
+        }
     };
     let settings = RenderSettings {
         view: args.view,

@@ -12,6 +12,8 @@ use crate::anatomy::jcs;
 use crate::mechanics::contact::{BodyPoses, DepthRate, PatchContact, TibiofemoralContact};
 use crate::mechanics::ligament::{LigamentParameters, ligament_state, path_length_mm};
 use crate::model::{Body, KneeModel};
+use crate::protocol::{self, ProtocolStep};
+use crate::solver::{KneeSystem, SolverOptions};
 use crate::trajectory::{
     ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State, Trajectory,
 };
@@ -85,7 +87,8 @@ pub struct FrameContent {
     /// Protocol step (0-based).
     pub step: usize,
     pub flexion_deg: f64,
-    /// The protocol line of the overlay, e.g. `step 3/10 · flexing`.
+    /// The protocol line of the overlay, e.g. `step 3/10 · flexing` (with `· not converged`
+    /// for a state the solver did not bring to equilibrium).
     pub caption: String,
     pub poses: BodyPoses,
     /// Tension of each of the model's ligaments (N), in `model.file.ligaments` order.
@@ -206,7 +209,16 @@ impl FrameMechanics {
                 Ok(FrameContent {
                     step: state.step,
                     flexion_deg: state.flexion_deg(),
-                    caption: format!("step {}/{total} · {}", i + 1, state.phase.name()),
+                    caption: format!(
+                        "step {}/{total} · {}{}",
+                        i + 1,
+                        state.phase.name(),
+                        if state.converged {
+                            ""
+                        } else {
+                            " · not converged"
+                        }
+                    ),
                     poses,
                     ligament_forces_n,
                     penetration_mm,
@@ -215,11 +227,12 @@ impl FrameMechanics {
             .collect()
     }
 
-    /// HOOK(solver): a trajectory of rigid flexion — each angle of `sweep` with the other
-    /// five joint coordinates held at their MRI-pose values and the femur fixed, i.e. the
-    /// tibia turned about the femoral X axis. Not an equilibrium (`converged` is false, the
-    /// residuals NaN): the stand-in for `kneesim render --flexion` until `kneesim::solver`'s
-    /// passive flexion lands, which returns a [`Trajectory`] just like this one.
+    /// A trajectory of rigid flexion — each angle of `sweep` with the other five joint
+    /// coordinates held at their MRI-pose values and the femur fixed, i.e. the tibia turned
+    /// about the femoral X axis. Not an equilibrium (`converged` is false, the residuals
+    /// NaN), but known exactly and cheap: golden images and benchmarks use it so that they
+    /// do not move with every solver change. `kneesim render --flexion` solves the angles
+    /// instead ([`solved_flexion`]).
     pub fn rigid_flexion(&mut self, model: &KneeModel, sweep: &FlexionSweep) -> Result<Trajectory> {
         let side = model.file.side;
         let ModelFrames { femur, tibia } = self.frames;
@@ -318,6 +331,34 @@ impl FrameMechanics {
             })
             .collect()
     }
+}
+
+/// The quasi-static equilibria (`kneesim::solver`) at the angles of `sweep`, solved in order
+/// from the relaxed full-extension state with warm starts (`protocol::run`); phase
+/// `extending` where the angle decreases. `on_state` sees each state as it is solved.
+pub fn solved_flexion(
+    model: &KneeModel,
+    sweep: &FlexionSweep,
+    on_state: impl FnMut(&State),
+) -> Result<Trajectory> {
+    let angles = sweep.angles_deg();
+    let steps: Vec<ProtocolStep> = angles
+        .iter()
+        .enumerate()
+        .map(|(i, &flexion_deg)| ProtocolStep {
+            flexion_deg,
+            cycle: 1,
+            phase: if i > 0 && flexion_deg < angles[i - 1] {
+                Phase::Extending
+            } else {
+                Phase::Flexing
+            },
+            load: ExternalLoad::default(),
+        })
+        .collect();
+    let mut system = KneeSystem::new(model)?;
+    let (trajectory, _) = protocol::run(&mut system, &steps, &SolverOptions::default(), on_state)?;
+    Ok(trajectory)
 }
 
 fn contact_summary(patch: &PatchContact) -> ContactSummary {
