@@ -74,6 +74,10 @@ enum Command {
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
+    /// Render the knee through a flexion sweep or a simulation: a PNG sequence
+    /// FRAMES/frame_00000.png, … with angle, step and colour legends, and optionally a movie.
+    #[cfg(feature = "gui")]
+    Render(kneesim::export::command::RenderArgs),
 }
 
 #[derive(clap::Args)]
@@ -151,6 +155,8 @@ fn main() -> ExitCode {
         Some(Command::Plot { out, output }) => plot(&out, output.as_deref()),
         Some(Command::Simulate(args)) => simulate(&args).map(|_| ()),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
+        #[cfg(feature = "gui")]
+        Some(Command::Render(args)) => render(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -358,6 +364,31 @@ fn validate(
             kneesim::analysis::plots::write_figures(tmp, &figures).map(|_| ())
         })?;
         println!("written to {}", dir.display());
+    }
+    Ok(())
+}
+
+#[cfg(feature = "gui")]
+fn render(args: &kneesim::export::command::RenderArgs) -> Result<()> {
+    let solving = progress_bar(0, "solving");
+    let rendering = progress_bar(0, "rendering frames");
+    fn follow(bar: &ProgressBar) -> impl Fn(usize, usize) + '_ {
+        |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    }
+    let report =
+        kneesim::export::command::run(args, load_model, &follow(&solving), &follow(&rendering))?;
+    solving.finish_and_clear();
+    rendering.finish_and_clear();
+    println!(
+        "{} frames written to {}",
+        report.frames,
+        report.frames_dir.display()
+    );
+    if let Some(movie) = &report.movie {
+        println!("movie written to {}", movie.display());
     }
     Ok(())
 }
