@@ -181,8 +181,8 @@ fn main_job() -> Result<()> {
     };
     run_import(&args)?;
     println!();
-    simulate(&SimulateArgs {
-        model: Some(model_dir),
+    let simulation = simulate(&SimulateArgs {
+        model: Some(model_dir.clone()),
         protocol: ProtocolArg::PassiveFlexion,
         cycles: 4,
         max_flexion: 112.0,
@@ -190,6 +190,62 @@ fn main_job() -> Result<()> {
         output: root.join("passive-flexion"),
     })?;
     plot(&root.join("passive-flexion"), None)?;
+    #[cfg(feature = "gui")]
+    main_job_frames(&model_dir, &simulation, &root.join("passive-flexion"))?;
+    #[cfg(not(feature = "gui"))]
+    let _ = simulation;
+    Ok(())
+}
+
+/// Short lateral and anterior PNG sequences of the first flexion (every 8°); without a GPU
+/// adapter, a warning instead (the rest of the main job has been written).
+#[cfg(feature = "gui")]
+fn main_job_frames(
+    model_dir: &Path,
+    simulation: &kneesim::protocol::Simulation,
+    out: &Path,
+) -> Result<()> {
+    use kneesim::export::frames::SequenceTarget;
+    use kneesim::export::render::{RenderSettings, render_trajectory};
+    use kneesim::render::camera::View;
+    let gpu = match kneesim::render::device::GpuDevice::headless() {
+        Ok(gpu) => gpu,
+        Err(e) => {
+            eprintln!("kneesim: warning: no frames rendered: {e}");
+            return Ok(());
+        }
+    };
+    let model = KneeModel::load(model_dir)?;
+    let mut short = simulation.trajectory.clone();
+    short.states.retain(|s| {
+        s.cycle == 1
+            && s.phase == kneesim::analysis::kinematics_csv::Phase::Flexing
+            && (s.flexion_deg().round() as i64) % 8 == 0
+    });
+    for view in [View::Lateral, View::Anterior] {
+        let settings = RenderSettings {
+            view,
+            width: 960,
+            height: 540,
+            ..RenderSettings::default()
+        };
+        let target = SequenceTarget {
+            frames_dir: out.join(format!("frames-{}", view.name())),
+            movie: None,
+            fps: 10,
+        };
+        let bar = progress_bar(short.states.len() as u64, "rendering frames");
+        let report = render_trajectory(&gpu, &model, &short, &settings, &target, &|done, _| {
+            bar.set_position(done as u64)
+        })?;
+        bar.finish_and_clear();
+        println!(
+            "{} {} frames written to {}",
+            report.frames,
+            view.name(),
+            report.frames_dir.display()
+        );
+    }
     Ok(())
 }
 
