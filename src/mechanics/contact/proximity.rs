@@ -38,6 +38,10 @@ const NO_TRIANGLE: u32 = u32::MAX;
 /// good to ~1e-5 mm at the centred coordinates, so 1e-3 mm is a wide margin.
 pub const CLEARANCE_MARGIN_MM: f64 = 1e-3;
 
+/// Clearances are measured up to this distance: a farther vertex counts as this far. Large
+/// against a solver step (≤ 1 mm), small enough for the bounded search to stay cheap.
+pub const CLEARANCE_CAP_MM: f64 = 2.0;
+
 /// Check a mesh's numbers and indices.
 pub(super) fn check_mesh(mesh: &TriMesh, what: &str) -> Result<()> {
     if mesh.triangles.is_empty() {
@@ -142,10 +146,16 @@ impl CartilageSurface {
         let d = if outside_box != Vector3::zeros() {
             outside_box.norm()
         } else {
-            f64::from(
-                self.bvh
-                    .distance_to_local_point(to_parry(&(p.coords - self.centre)), false),
-            )
+            // A bounded search: the hierarchy prunes everything beyond the cap, and a vertex
+            // farther away simply counts as the cap away (it is refreshed after moving that far).
+            let q = to_parry(&(p.coords - self.centre));
+            match self
+                .bvh
+                .project_local_point_with_max_dist(q, false, CLEARANCE_CAP_MM as f32)
+            {
+                Some(proj) => f64::from((proj.point - q).length()),
+                None => CLEARANCE_CAP_MM,
+            }
         };
         let d = d - CLEARANCE_MARGIN_MM;
         if d.is_finite() && d > 0.0 { d } else { 0.0 }
