@@ -430,3 +430,46 @@ fn the_protocol_has_the_papers_shape() {
     assert_eq!(steps.last().unwrap().flexion_deg, 0.0);
     assert_eq!(steps.last().unwrap().cycle, 4);
 }
+
+#[test]
+fn clearance_culling_and_warm_starts_change_no_penetration() {
+    // The same poses evaluated with the culling state carried along (as the solver does) and
+    // from scratch (reset before each): every vertex's depth must be identical.
+    let mut carried =
+        kneesim::mechanics::contact::TibiofemoralContact::from_model(model()).unwrap();
+    let mut fresh = kneesim::mechanics::contact::TibiofemoralContact::from_model(model()).unwrap();
+    let system = KneeSystem::new(model()).unwrap();
+    let mri = system.mri_coordinates();
+    let base = Free::new(
+        mri.abduction,
+        mri.external_rotation,
+        mri.s1_mm,
+        mri.s2_mm,
+        mri.s3_mm - 0.3,
+    );
+    let origin = Point3::origin();
+    let mut in_contact = 0;
+    for k in 0..40 {
+        let t = k as f64;
+        // A wandering path: up to ±1.5 mm and ±3° around the imaged pose, flexing to 20°.
+        let x = base
+            + Free::new(
+                0.05 * (0.7 * t).sin(),
+                0.05 * (0.3 * t).cos(),
+                1.5 * (0.5 * t).sin(),
+                1.5 * (0.9 * t).cos(),
+                0.8 * (1.3 * t).sin(),
+            );
+        let poses = system.poses((t * 0.5).to_radians(), &x);
+        let statics = [kneesim::mechanics::contact::DepthRate::Static; 2];
+        let a = carried.evaluate(&poses, &origin, statics).unwrap();
+        fresh.reset();
+        let b = fresh.evaluate(&poses, &origin, statics).unwrap();
+        for c in 0..2 {
+            assert_eq!(a[c].penetration_mm, b[c].penetration_mm, "pose {k}");
+            in_contact += a[c].penetration_mm.iter().filter(|d| **d > 0.0).count();
+        }
+    }
+    // The path does press the cartilages together: hundreds of vertices per pose on average.
+    assert!(in_contact > 40 * 100, "{in_contact}");
+}
