@@ -473,3 +473,46 @@ fn clearance_culling_and_warm_starts_change_no_penetration() {
     // The path does press the cartilages together: hundreds of vertices per pose on average.
     assert!(in_contact > 40 * 100, "{in_contact}");
 }
+
+#[test]
+fn metres_instead_of_millimetres_give_the_same_joint_coordinates() {
+    // The whole model in metres, every dimensional parameter converted: the contact stiffness
+    // k [N/m^1.5] = k [N/mm^1.5] · 1000^1.5; the moment tolerance 1 N·mm = 1e-3 N·m; the step
+    // limits and difference steps ×1e-3. (The `_mm` names then hold metres: that is the point
+    // of the test — no length constant may hide in the mechanics or the solver.)
+    let m_per_mm = 1e-3;
+    let mut metres = transform_model(
+        model(),
+        &|p| Point3::from(p.coords * m_per_mm),
+        &|v| *v,
+        false,
+    );
+    metres.file.contact.stiffness_n_per_mm_p *= 1000f64.powf(metres.file.contact.exponent);
+    let mm_options = SolverOptions::default();
+    let m_options = SolverOptions {
+        moment_tolerance_nmm: mm_options.moment_tolerance_nmm * m_per_mm,
+        max_translation_step_mm: mm_options.max_translation_step_mm * m_per_mm,
+        difference_step_mm: mm_options.difference_step_mm * m_per_mm,
+        ..mm_options
+    };
+    let a = passive_flexion(model(), &short(), &mm_options, |_| {}).unwrap();
+    let b = passive_flexion(&metres, &short(), &m_options, |_| {}).unwrap();
+    for (sa, sb) in a.trajectory.states.iter().zip(&b.trajectory.states) {
+        let (ca, cb) = (&sa.coordinates, &sb.coordinates);
+        let deg = (ca.abduction_deg() - cb.abduction_deg())
+            .abs()
+            .max((ca.external_rotation_deg() - cb.external_rotation_deg()).abs());
+        let mm = [
+            ca.s1_mm - cb.s1_mm / m_per_mm,
+            ca.s2_mm - cb.s2_mm / m_per_mm,
+            ca.s3_mm - cb.s3_mm / m_per_mm,
+        ]
+        .iter()
+        .fold(0.0f64, |acc, d| acc.max(d.abs()));
+        assert!(deg < 1e-2 && mm < 1e-2, "step {}: {deg}° {mm} mm", sa.step);
+        for (la, lb) in sa.ligaments.iter().zip(&sb.ligaments) {
+            assert!((la.force_n - lb.force_n).abs() < 2e-2 * (1.0 + la.force_n));
+            assert!((la.strain - lb.strain).abs() < 1e-4);
+        }
+    }
+}

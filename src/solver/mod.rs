@@ -50,6 +50,9 @@ pub struct SolverOptions {
     pub max_rotation_step_rad: f64,
     /// Largest translation of one Newton step, mm.
     pub max_translation_step_mm: f64,
+    /// Forward-difference step of the Jacobian for the translations, mm (the angles use
+    /// 1e-6 rad): well below a step of the iteration, well above rounding.
+    pub difference_step_mm: f64,
 }
 
 impl Default for SolverOptions {
@@ -60,6 +63,7 @@ impl Default for SolverOptions {
             max_iterations: 20,
             max_rotation_step_rad: 2f64.to_radians(),
             max_translation_step_mm: 1.0,
+            difference_step_mm: 1e-5,
         }
     }
 }
@@ -524,9 +528,11 @@ impl KneeSystem {
                 None => {
                     let mut j = Matrix5::zeros();
                     for k in 0..5 {
-                        // Forward differences: 1e-6 rad, 1e-5 mm (well below the step sizes
-                        // of the iteration, well above rounding).
-                        let h = if k < 2 { 1e-6 } else { 1e-5 };
+                        let h = if k < 2 {
+                            1e-6
+                        } else {
+                            options.difference_step_mm
+                        };
                         let mut x = current.free;
                         x[k] += h;
                         let e = self.evaluate(flexion, &x, load)?;
