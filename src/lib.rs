@@ -21,5 +21,7 @@ pub mod output;
 #[cfg(feature = "gui")]
 pub mod render;
 pub mod structures;
+#[cfg(feature = "gui")]
+pub mod ui;
 
 pub use error::{Error, Result};

@@ -253,6 +253,34 @@ impl Renderer {
 
     /// Draw the last [`Renderer::update`]d frame seen by `camera` and read it back.
     pub fn draw(&mut self, camera: &Camera, width: u32, height: u32) -> Result<RgbaImage> {
+        let device = self.device.clone();
+        self.submit_frame(camera, width, height, true)?
+            .read_image(&device)
+    }
+
+    /// Draw like [`Renderer::draw`] but leave the frame on the GPU: the renderer's own colour
+    /// texture (sRGB, sampleable), valid until the next draw, for showing it on the same device
+    /// without a readback (the viewer registers it with egui-wgpu).
+    pub fn draw_to_texture(
+        &mut self,
+        camera: &Camera,
+        width: u32,
+        height: u32,
+    ) -> Result<&wgpu::Texture> {
+        Ok(self
+            .submit_frame(camera, width, height, false)?
+            .color_texture())
+    }
+
+    /// Encode and submit one frame into the (re)sized target, with the copy into its readback
+    /// buffer when `readback`.
+    fn submit_frame(
+        &mut self,
+        camera: &Camera,
+        width: u32,
+        height: u32,
+        readback: bool,
+    ) -> Result<&Target> {
         readback::check_size(width, height)?;
         if self
             .target
@@ -298,9 +326,11 @@ impl Renderer {
             self.meshes.draw(&mut pass);
             self.lines.draw(&mut pass);
         }
-        target.copy_to_readback(&mut encoder);
+        if readback {
+            target.copy_to_readback(&mut encoder);
+        }
         self.queue.submit([encoder.finish()]);
-        target.read_image(&self.device)
+        Ok(target)
     }
 
     /// Update to `frame` and draw it: the loop body of a PNG sequence or a movie.

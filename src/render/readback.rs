@@ -72,7 +72,10 @@ impl Target {
             "kneesim color",
             COLOR_FORMAT,
             1,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            // TEXTURE_BINDING: the viewer samples it in place (Renderer::draw_to_texture).
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::TEXTURE_BINDING,
         );
         let msaa = (sample_count > 1).then(|| {
             texture(
@@ -105,6 +108,11 @@ impl Target {
             msaa,
             readback,
         })
+    }
+
+    /// The single-sample colour texture every frame ends in (resolved, with MSAA).
+    pub fn color_texture(&self) -> &wgpu::Texture {
+        &self.color
     }
 
     /// The colour attachment clearing to `clear` (linear), resolving MSAA if any.

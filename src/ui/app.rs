@@ -1,0 +1,449 @@
+//! The viewer application: panels around the 3D view, over a [`ViewerState`].
+//!
+//! The same [`ViewerApp::ui`] runs in the window (eframe), headless ([`super::headless`]) and
+//! in the tests (egui_kittest).
+
+use std::sync::Arc;
+
+use eframe::egui;
+use eframe::egui_wgpu::RenderState;
+use egui::{Key, Modifiers};
+use egui_plot::{Legend, Line, Plot, PlotPoints, VLine};
+
+use super::source::{SourceEvent, Trajectory, Worker, flexion_steps_deg};
+use super::state::{HeatmapQuantity, LIGAMENT_GROUPS, ViewerState};
+use super::view3d::SceneView;
+use crate::Result;
+use crate::analysis::Motion;
+use crate::model::KneeModel;
+use crate::render::{Scene, View};
+
+/// Where the viewer's states come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StateSource {
+    /// Prescribed passive flexion computed on a worker thread, `steps` states from 0° to
+    /// `max_flexion_deg` ([`super::source::PrescribedFlexion`]).
+    PrescribedFlexion { max_flexion_deg: f64, steps: usize },
+    /// A trajectory already in memory (e.g. read from a simulation output directory).
+    Trajectory(Trajectory),
+}
+
+impl Default for StateSource {
+    /// 0–120° in 1° steps: the passive flexion range of the paper's cadaver tests (§2.3.5).
+    fn default() -> Self {
+        StateSource::PrescribedFlexion {
+            max_flexion_deg: 120.0,
+            steps: 121,
+        }
+    }
+}
+
+/// Number keys 1–6 pick these camera presets.
+const PRESET_KEYS: [(Key, View); 6] = [
+    (Key::Num1, View::Anterior),
+    (Key::Num2, View::Posterior),
+    (Key::Num3, View::Medial),
+    (Key::Num4, View::Lateral),
+    (Key::Num5, View::Superior),
+    (Key::Num6, View::Isometric),
+];
+
+/// Orbit per dragged point, radians.
+const ORBIT_RAD_PER_POINT: f32 = 0.01;
+/// Zoom per scrolled point: distance × (1 + this)^(−points).
+const ZOOM_PER_POINT: f32 = 0.002;
+
+/// The viewer: its state, the 3D view on the GPU, and the worker computing states.
+pub struct ViewerApp {
+    pub state: ViewerState,
+    view: Option<SceneView>,
+    worker: Option<Worker>,
+    /// The 3D view's last error (a GPU failure), shown in place of the view.
+    view_error: Option<String>,
+    adapter_name: String,
+}
+
+impl ViewerApp {
+    /// The viewer of `model` drawing on `render_state`'s device (`None`: panels only, e.g.
+    /// on a machine without any wgpu adapter). `wake` is called whenever a new state
+    /// arrives from a worker thread (pass `egui::Context::request_repaint`).
+    pub fn new(
+        model: Arc<KneeModel>,
+        source: StateSource,
+        render_state: Option<&RenderState>,
+        wake: impl Fn() + Send + 'static,
+    ) -> Result<ViewerApp> {
+        let scene = Scene::from_model(&model);
+        let mut state = ViewerState::new(model.clone(), &scene);
+        let view = render_state
+            .map(|rs| SceneView::new(rs, &scene))
+            .transpose()?;
+        let adapter_name = render_state
+            .map(|rs| rs.adapter.get_info().name)
+            .unwrap_or_else(|| "no GPU adapter".into());
+        let worker = match source {
+            StateSource::PrescribedFlexion {
+                max_flexion_deg,
+                steps,
+            } => {
+                state.computing = true;
+                Some(Worker::prescribed_flexion(
+                    model,
+                    flexion_steps_deg(0.0, max_flexion_deg, steps),
+                    wake,
+                ))
+            }
+            StateSource::Trajectory(trajectory) => {
+                for s in trajectory.states {
+                    state.push_state(s);
+                }
+                None
+            }
+        };
+        Ok(ViewerApp {
+            state,
+            view,
+            worker,
+            view_error: None,
+            adapter_name,
+        })
+    }
+
+    /// Take in the states the worker has sent.
+    pub fn poll_source(&mut self) {
+        let Some(worker) = &mut self.worker else {
+            return;
+        };
+        for event in worker.poll() {
+            match event {
+                SourceEvent::State(s) => self.state.push_state(s),
+                SourceEvent::Finished => self.state.computing = false,
+                SourceEvent::Failed(e) => {
+                    self.state.computing = false;
+                    self.state.error = Some(e);
+                }
+            }
+        }
+        if worker.is_finished() {
+            worker.join();
+            self.worker = None;
+        }
+    }
+
+    /// Block until the worker has sent everything (tests, screenshots).
+    pub fn wait_for_states(&mut self) {
+        while self.worker.is_some() {
+            self.poll_source();
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
+
+    /// Frames the 3D view has actually drawn (unchanged frames are not redrawn).
+    pub fn scene_draws(&self) -> u64 {
+        self.view.as_ref().map_or(0, |v| v.draws)
+    }
+
+    /// One frame of the whole UI.
+    pub fn ui(&mut self, ui: &mut egui::Ui) {
+        self.poll_source();
+        self.keyboard(ui.ctx());
+        let dt_s = ui.input(|i| f64::from(i.stable_dt).min(0.1));
+        self.state.advance(dt_s);
+        if self.state.playback.playing || self.state.computing {
+            ui.ctx().request_repaint();
+        }
+        let current = self.state.current();
+
+        egui::Panel::top("controls").show(ui, |ui| self.controls(ui));
+        egui::Panel::left("ligaments")
+            .resizable(false)
+            .show(ui, |ui| {
+                ligament_panel(ui, &mut self.state, current.as_ref())
+            });
+        egui::Panel::bottom("plots")
+            .resizable(false)
+            .exact_size(190.0)
+            .show(ui, |ui| plots(ui, &self.state));
+        egui::CentralPanel::no_frame().show(ui, |ui| self.scene(ui));
+    }
+
+    /// Space plays and pauses, arrows step the flexion, 1–6 pick camera presets. The keys
+    /// are consumed first so that no focused widget also acts on them.
+    fn keyboard(&mut self, ctx: &egui::Context) {
+        ctx.input_mut(|input| {
+            if input.consume_key(Modifiers::NONE, Key::Space) {
+                self.state.toggle_play();
+            }
+            if input.consume_key(Modifiers::NONE, Key::ArrowRight)
+                || input.consume_key(Modifiers::NONE, Key::ArrowUp)
+            {
+                self.state.step_flexion(1);
+            }
+            if input.consume_key(Modifiers::NONE, Key::ArrowLeft)
+                || input.consume_key(Modifiers::NONE, Key::ArrowDown)
+            {
+                self.state.step_flexion(-1);
+            }
+            for (key, view) in PRESET_KEYS {
+                if input.consume_key(Modifiers::NONE, key) {
+                    self.state.set_view(view);
+                }
+            }
+        });
+    }
+
+    fn controls(&mut self, ui: &mut egui::Ui) {
+        let state = &mut self.state;
+        ui.horizontal(|ui| {
+            let label = if state.playback.playing {
+                "Pause"
+            } else {
+                "Play"
+            };
+            if ui.button(label).clicked() {
+                state.toggle_play();
+            }
+            ui.checkbox(&mut state.playback.looping, "Loop");
+            ui.add(
+                egui::Slider::new(&mut state.playback.speed_deg_per_s, 1.0..=90.0)
+                    .text("speed (°/s)")
+                    .max_decimals(0),
+            );
+            ui.separator();
+            let (lo, hi) = state.flexion_range_deg();
+            let mut flexion = state.flexion_deg;
+            let slider = ui.add_enabled(
+                hi > lo,
+                egui::Slider::new(&mut flexion, lo..=hi)
+                    .text("flexion (°)")
+                    .max_decimals(1),
+            );
+            if slider.changed() {
+                state.set_flexion_deg(flexion);
+            }
+            ui.label(format!("flexion {:.1}°", state.flexion_deg));
+        });
+        ui.horizontal(|ui| {
+            ui.label("camera");
+            for (i, view) in View::ALL.iter().enumerate() {
+                if ui
+                    .button(format!("{} {}", i + 1, view_name(*view)))
+                    .clicked()
+                {
+                    state.set_view(*view);
+                }
+            }
+            ui.separator();
+            ui.label("heatmap");
+            egui::ComboBox::from_id_salt("heatmap")
+                .selected_text(state.heatmap.label())
+                .show_ui(ui, |ui| {
+                    for q in HeatmapQuantity::ALL {
+                        ui.selectable_value(&mut state.heatmap, q, q.label());
+                    }
+                });
+            ui.add_enabled(
+                state.heatmap != HeatmapQuantity::None,
+                egui::Slider::new(&mut state.heatmap_max_mm, 0.1..=10.0)
+                    .text("scale max (mm)")
+                    .logarithmic(true),
+            );
+            ui.separator();
+            let n = state.trajectory.states.len();
+            let status = match (&state.error, state.computing) {
+                (Some(e), _) => format!("error: {e}"),
+                (None, true) => format!("computing… {n} states"),
+                (None, false) => format!("{n} states"),
+            };
+            ui.label(status);
+            ui.label(format!("· {}", self.adapter_name));
+        });
+    }
+
+    fn scene(&mut self, ui: &mut egui::Ui) {
+        let rect = ui.available_rect_before_wrap();
+        let response = ui.allocate_rect(rect, egui::Sense::drag());
+        if response.dragged() {
+            let d = response.drag_delta();
+            self.state
+                .orbit
+                .orbit(-d.x * ORBIT_RAD_PER_POINT, d.y * ORBIT_RAD_PER_POINT);
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            if scroll != 0.0 {
+                self.state.orbit.zoom((1.0 + ZOOM_PER_POINT).powf(-scroll));
+            }
+        }
+        let ppp = ui.ctx().pixels_per_point();
+        let size_px = [
+            (rect.width() * ppp).round().max(1.0) as u32,
+            (rect.height() * ppp).round().max(1.0) as u32,
+        ];
+        let Some(view) = &mut self.view else {
+            ui.put(rect, egui::Label::new("no GPU adapter: no 3D view"));
+            return;
+        };
+        match view.texture(&self.state.frame_state(), &self.state.camera(), size_px) {
+            Ok(texture) => {
+                self.view_error = None;
+                egui::Image::new(egui::load::SizedTexture::new(texture, rect.size()))
+                    .paint_at(ui, rect);
+            }
+            Err(e) => {
+                let message = format!("3D view: {e}");
+                if self.view_error.as_ref() != Some(&message) {
+                    eprintln!("kneesim view: {message}");
+                }
+                ui.put(rect, egui::Label::new(&message));
+                self.view_error = Some(message);
+            }
+        }
+    }
+}
+
+fn view_name(view: View) -> &'static str {
+    match view {
+        View::Anterior => "anterior",
+        View::Posterior => "posterior",
+        View::Medial => "medial",
+        View::Lateral => "lateral",
+        View::Superior => "superior",
+        View::Isometric => "isometric",
+    }
+}
+
+/// One checkbox per group and per ligament, each ligament with its force and strain now.
+fn ligament_panel(
+    ui: &mut egui::Ui,
+    state: &mut ViewerState,
+    current: Option<&super::source::State>,
+) {
+    ui.heading("Ligaments");
+    let readout = |i: usize| {
+        current
+            .and_then(|s| s.ligaments.get(i))
+            .map(|l| format!("{:6.1} N {:5.1} %", l.force_n, 100.0 * l.strain))
+            .unwrap_or_default()
+    };
+    let ligament_row = |ui: &mut egui::Ui, state: &mut ViewerState, i: usize| {
+        ui.horizontal(|ui| {
+            ui.add_space(16.0);
+            let name = state.trajectory.ligaments[i].clone();
+            ui.checkbox(&mut state.ligament_visible[i], name);
+            ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
+                ui.monospace(readout(i));
+            });
+        });
+    };
+    egui::ScrollArea::vertical().show(ui, |ui| {
+        ui.set_min_width(230.0);
+        for group in &LIGAMENT_GROUPS {
+            let members = state.group_members(group);
+            if members.is_empty() {
+                continue;
+            }
+            let mixed = state.group_visible(group).is_none();
+            let mut all = state.group_visible(group).unwrap_or(true);
+            if ui
+                .add(egui::Checkbox::new(&mut all, group.name).indeterminate(mixed))
+                .changed()
+            {
+                state.set_group_visible(group, all);
+            }
+            for i in members {
+                ligament_row(ui, state, i);
+            }
+        }
+        let others = state.ungrouped_ligaments();
+        if !others.is_empty() {
+            ui.label("other");
+            for i in others {
+                ligament_row(ui, state, i);
+            }
+        }
+    });
+}
+
+/// Colour of series `i` of a plot: egui_plot's automatic palette, fixed by index.
+fn series_color(i: usize) -> egui::Color32 {
+    // The golden angle spreads hues evenly for any count (as egui_plot's auto colours do).
+    let hue = (i as f32 * 0.618_034).fract();
+    egui::ecolor::Hsva::new(hue, 0.85, 0.5, 1.0).into()
+}
+
+/// The five dependent motions (two plots: degrees and millimetres) and the ligament forces
+/// against flexion, the current angle marked.
+fn plots(ui: &mut egui::Ui, state: &ViewerState) {
+    let flexion: Vec<f64> = state
+        .trajectory
+        .states
+        .iter()
+        .map(|s| s.coordinates.flexion_deg())
+        .collect();
+    let series = |values: Vec<f64>| -> PlotPoints<'static> {
+        flexion
+            .iter()
+            .zip(values)
+            .map(|(&x, y)| [x, y])
+            .collect::<Vec<_>>()
+            .into()
+    };
+    let motion = |k: usize| -> Vec<f64> {
+        state
+            .trajectory
+            .states
+            .iter()
+            .map(|s| s.dependent_motions()[k])
+            .collect()
+    };
+    let marker = VLine::new("current", state.flexion_deg).color(egui::Color32::RED);
+    let plot = |id: &'static str, y_label: &'static str| {
+        Plot::new(id)
+            .legend(Legend::default())
+            .x_axis_label("flexion (°)")
+            .y_axis_label(y_label)
+            .allow_drag(false)
+            .allow_zoom(false)
+            .allow_scroll(false)
+    };
+    ui.columns(3, |columns| {
+        plot("rotations", "°").show(&mut columns[0], |p| {
+            for k in 0..2 {
+                p.line(
+                    Line::new(Motion::ALL[k].column(), series(motion(k))).color(series_color(k)),
+                );
+            }
+            p.vline(marker.clone());
+        });
+        plot("translations", "mm").show(&mut columns[1], |p| {
+            for k in 2..5 {
+                p.line(
+                    Line::new(Motion::ALL[k].column(), series(motion(k))).color(series_color(k)),
+                );
+            }
+            p.vline(marker.clone());
+        });
+        plot("forces", "N").show(&mut columns[2], |p| {
+            for (i, name) in state.trajectory.ligaments.iter().enumerate() {
+                if !state.ligament_visible[i] {
+                    continue;
+                }
+                let forces = state
+                    .trajectory
+                    .states
+                    .iter()
+                    .map(|s| s.ligaments.get(i).map_or(0.0, |l| l.force_n))
+                    .collect();
+                p.line(Line::new(format!("{name} (N)"), series(forces)).color(series_color(i)));
+            }
+            p.vline(marker.clone());
+        });
+    });
+}
+
+impl eframe::App for ViewerApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        ViewerApp::ui(self, ui);
+    }
+}

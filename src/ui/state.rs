@@ -1,0 +1,342 @@
+//! The viewer's state: a plain struct with no GPU and no window, which the panels edit and
+//! the tests drive.
+
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+
+use super::source::{State, Trajectory};
+use crate::mechanics::contact::{BodyPoses, Compartment};
+use crate::model::{Body, KneeModel};
+use crate::render::{Bounds, Camera, FrameState, LigamentLine, OrbitCamera, Scene, View};
+
+/// A named group of ligament bundles with one checkbox (paper §2.3.1's fifteen bundles).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LigamentGroup {
+    pub name: &'static str,
+    pub members: &'static [&'static str],
+}
+
+/// The groups of the ligament panel, in its order.
+pub const LIGAMENT_GROUPS: [LigamentGroup; 5] = [
+    LigamentGroup {
+        name: "ACL",
+        members: &["aACL", "pACL"],
+    },
+    LigamentGroup {
+        name: "PCL",
+        members: &["aPCL", "pPCL"],
+    },
+    LigamentGroup {
+        name: "MCL",
+        members: &["dMCLa", "dMCLp", "oMCLa", "oMCLp", "sMCL"],
+    },
+    LigamentGroup {
+        name: "lateral",
+        members: &["LCL", "ALL"],
+    },
+    LigamentGroup {
+        name: "capsule",
+        members: &["OPL", "APL", "mCAP", "lCAP"],
+    },
+];
+
+/// What colours the tibial cartilage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeatmapQuantity {
+    /// Plain cartilage.
+    None,
+    /// Penetration of the femoral into the tibial cartilage, mm.
+    Penetration,
+}
+
+impl HeatmapQuantity {
+    pub const ALL: [HeatmapQuantity; 2] = [HeatmapQuantity::None, HeatmapQuantity::Penetration];
+
+    pub fn label(self) -> &'static str {
+        match self {
+            HeatmapQuantity::None => "none",
+            HeatmapQuantity::Penetration => "penetration (mm)",
+        }
+    }
+}
+
+/// Playback of the trajectory.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Playback {
+    pub playing: bool,
+    /// At the end, start again from the beginning (else stop).
+    pub looping: bool,
+    pub speed_deg_per_s: f64,
+}
+
+/// Default playback speed: a 0–90° sweep in 6 s.
+pub const DEFAULT_SPEED_DEG_PER_S: f64 = 15.0;
+/// Flexion moved by one arrow key press.
+pub const ARROW_STEP_DEG: f64 = 1.0;
+
+/// Everything the viewer shows and the user can change.
+#[derive(Debug, Clone)]
+pub struct ViewerState {
+    pub model: Arc<KneeModel>,
+    pub trajectory: Trajectory,
+    /// One per model ligament (model order = trajectory order).
+    pub ligament_visible: Vec<bool>,
+    /// The commanded flexion the view shows, degrees.
+    pub flexion_deg: f64,
+    pub playback: Playback,
+    pub orbit: OrbitCamera,
+    pub heatmap: HeatmapQuantity,
+    /// Penetration at the top of the heatmap scale, mm.
+    pub heatmap_max_mm: f32,
+    /// The last error of the state source, shown in the status line.
+    pub error: Option<String>,
+    /// Whether states are still arriving.
+    pub computing: bool,
+    bounds: Bounds,
+    lateral: [f32; 3],
+    /// Scene mesh index of each tibial plate ([`Compartment::index`] order).
+    plate_meshes: [Option<usize>; 2],
+}
+
+impl ViewerState {
+    /// The state for `model` drawn as `scene`, with no states yet, looking from anterior.
+    pub fn new(model: Arc<KneeModel>, scene: &Scene) -> ViewerState {
+        let bounds = scene.bounds().unwrap_or(Bounds {
+            min: [-1.0; 3],
+            max: [1.0; 3],
+        });
+        let names = model
+            .file
+            .ligaments
+            .iter()
+            .map(|l| l.name.clone())
+            .collect::<Vec<_>>();
+        let mut state = ViewerState {
+            trajectory: Trajectory {
+                side: model.file.side,
+                ligaments: names.clone(),
+                states: Vec::new(),
+            },
+            ligament_visible: vec![true; names.len()],
+            flexion_deg: 0.0,
+            playback: Playback {
+                playing: false,
+                looping: true,
+                speed_deg_per_s: DEFAULT_SPEED_DEG_PER_S,
+            },
+            orbit: OrbitCamera::around(&bounds),
+            heatmap: HeatmapQuantity::Penetration,
+            heatmap_max_mm: 2.0,
+            error: None,
+            computing: false,
+            bounds,
+            lateral: scene.lateral,
+            plate_meshes: Compartment::ALL.map(|c| scene.mesh_index(c.structure().name())),
+            model,
+        };
+        state.set_view(View::Anterior);
+        state
+    }
+
+    /// Append a state that has arrived from the source; the view follows the newest state
+    /// while states are arriving and nothing plays.
+    pub fn push_state(&mut self, state: State) {
+        let follow = self.computing && !self.playback.playing;
+        let flexion = state.coordinates.flexion_deg();
+        self.trajectory.states.push(state);
+        if follow || self.trajectory.states.len() == 1 {
+            self.flexion_deg = flexion;
+        }
+    }
+
+    /// Flexion range of the trajectory, degrees ((0, 0) without states).
+    pub fn flexion_range_deg(&self) -> (f64, f64) {
+        self.trajectory.flexion_range_deg().unwrap_or((0.0, 0.0))
+    }
+
+    /// Move to `flexion_deg`, clamped to the trajectory's range.
+    pub fn set_flexion_deg(&mut self, flexion_deg: f64) {
+        let (lo, hi) = self.flexion_range_deg();
+        self.flexion_deg = flexion_deg.clamp(lo, hi);
+    }
+
+    /// One arrow-key step (`steps` may be negative).
+    pub fn step_flexion(&mut self, steps: i32) {
+        self.set_flexion_deg(self.flexion_deg + f64::from(steps) * ARROW_STEP_DEG);
+    }
+
+    /// Advance playback by `dt_s` seconds of wall time: at the end, wrap to the start when
+    /// looping, else stop there.
+    pub fn advance(&mut self, dt_s: f64) {
+        if !self.playback.playing {
+            return;
+        }
+        let (lo, hi) = self.flexion_range_deg();
+        let next = self.flexion_deg + self.playback.speed_deg_per_s * dt_s;
+        if next <= hi {
+            self.flexion_deg = next;
+        } else if self.playback.looping && hi > lo {
+            self.flexion_deg = lo + (next - hi) % (hi - lo);
+        } else {
+            self.flexion_deg = hi;
+            self.playback.playing = false;
+        }
+    }
+
+    /// Start or stop playback; starting at the end of a non-looping run starts over.
+    pub fn toggle_play(&mut self) {
+        self.playback.playing = !self.playback.playing;
+        let (lo, hi) = self.flexion_range_deg();
+        if self.playback.playing && self.flexion_deg >= hi {
+            self.flexion_deg = lo;
+        }
+    }
+
+    /// The knee at the current flexion, `None` before the first state.
+    pub fn current(&self) -> Option<State> {
+        self.trajectory.at_flexion(self.flexion_deg)
+    }
+
+    /// Index of the ligament called `name`.
+    pub fn ligament_index(&self, name: &str) -> Option<usize> {
+        self.trajectory.ligament_index(name)
+    }
+
+    /// Members of `group` that the model has, as ligament indices.
+    pub fn group_members(&self, group: &LigamentGroup) -> Vec<usize> {
+        group
+            .members
+            .iter()
+            .filter_map(|name| self.ligament_index(name))
+            .collect()
+    }
+
+    /// `Some(visible)` when every member of `group` is alike, `None` when mixed or empty.
+    pub fn group_visible(&self, group: &LigamentGroup) -> Option<bool> {
+        let members = self.group_members(group);
+        let first = self.ligament_visible[*members.first()?];
+        members
+            .iter()
+            .all(|&i| self.ligament_visible[i] == first)
+            .then_some(first)
+    }
+
+    pub fn set_group_visible(&mut self, group: &LigamentGroup, visible: bool) {
+        for i in self.group_members(group) {
+            self.ligament_visible[i] = visible;
+        }
+    }
+
+    /// Ligaments in no group (a model may name its own bundles), as indices.
+    pub fn ungrouped_ligaments(&self) -> Vec<usize> {
+        (0..self.trajectory.ligaments.len())
+            .filter(|&i| {
+                let name = &self.trajectory.ligaments[i];
+                !LIGAMENT_GROUPS
+                    .iter()
+                    .any(|g| g.members.contains(&name.as_str()))
+            })
+            .collect()
+    }
+
+    /// Turn the orbit camera to the preset `view` (its direction and distance).
+    pub fn set_view(&mut self, view: View) {
+        let preset = Camera::preset(view, &self.bounds, self.lateral);
+        let d = Vector3::from(preset.eye) - Vector3::from(preset.target);
+        let distance = d.norm();
+        // OrbitCamera: direction (sin a cos e, −cos a cos e, sin e).
+        self.orbit = OrbitCamera {
+            target: preset.target,
+            distance_mm: distance,
+            azimuth_rad: d.x.atan2(-d.y).rem_euclid(std::f32::consts::TAU),
+            elevation_rad: (d.z / distance).asin(),
+            ..self.orbit
+        };
+        // Keep the elevation inside the orbit camera's range (the superior preset).
+        self.orbit.orbit(0.0, 0.0);
+    }
+
+    pub fn camera(&self) -> Camera {
+        self.orbit.camera()
+    }
+
+    /// What the renderer draws now: the bodies at the current pose, each visible ligament
+    /// coloured by its current tension, the heatmap on the tibial plates.
+    pub fn frame_state(&self) -> FrameState {
+        let Some(state) = self.current() else {
+            let mut frame = FrameState::mri_pose(&self.model);
+            self.hide_ligaments(&mut frame);
+            return frame;
+        };
+        let forces: Vec<f64> = state.ligaments.iter().map(|l| l.force_n).collect();
+        let mut frame = posed_frame(&self.model, &state.poses, &forces);
+        self.hide_ligaments(&mut frame);
+        if let (HeatmapQuantity::Penetration, Some(penetration)) =
+            (self.heatmap, &state.penetration_mm)
+        {
+            // The renderer maps 0..scalar_max (1 for cartilage, Scene::from_model) onto the
+            // colormap: scale the values so that heatmap_max_mm is its top.
+            let scale = 1.0 / self.heatmap_max_mm.max(1e-6);
+            for (mesh, values) in self.plate_meshes.iter().zip(penetration) {
+                if let Some(mesh) = mesh {
+                    frame
+                        .scalars
+                        .push((*mesh, values.iter().map(|v| v * scale).collect()));
+                }
+            }
+        }
+        frame
+    }
+
+    /// Hide the line segments of hidden ligaments (the renderer draws one line per path
+    /// segment, in model order).
+    fn hide_ligaments(&self, frame: &mut FrameState) {
+        let segments = self
+            .model
+            .file
+            .ligaments
+            .iter()
+            .zip(&self.ligament_visible)
+            .flat_map(|(l, &visible)| std::iter::repeat_n(visible, l.path.len().saturating_sub(1)));
+        for (line, visible) in frame.ligaments.iter_mut().zip(segments) {
+            line.visible = visible;
+        }
+    }
+}
+
+/// The femur and tibia at `poses` (the patella, which has no joint in the tibiofemoral model,
+/// rides with the femur), each ligament straight between its attachments carried by their
+/// bodies, with tension `forces_n[i]` for model ligament `i`.
+// TODO(render branch): `FrameState::posed` does exactly this; use it once it is on main.
+fn posed_frame(model: &KneeModel, poses: &BodyPoses, forces_n: &[f64]) -> FrameState {
+    let place = |body: Body, p: [f64; 3]| {
+        let pose = match body {
+            Body::Femur => &poses.femur,
+            Body::Tibia | Body::Fibula => &poses.tibia,
+        };
+        let p = pose * Point3::from(p);
+        [p.x as f32, p.y as f32, p.z as f32]
+    };
+    let ligaments = model
+        .file
+        .ligaments
+        .iter()
+        .enumerate()
+        .flat_map(|(i, ligament)| {
+            let force_n = forces_n.get(i).copied().unwrap_or(0.0) as f32;
+            ligament.path.windows(2).map(move |pair| LigamentLine {
+                from: place(pair[0].body, pair[0].position_mm),
+                to: place(pair[1].body, pair[1].position_mm),
+                force_n,
+                visible: true,
+            })
+        })
+        .collect();
+    FrameState {
+        body_transforms: Vec::new(),
+        ligaments,
+        scalars: Vec::new(),
+    }
+    .with_isometries(&[poses.femur, poses.tibia, poses.femur])
+}
