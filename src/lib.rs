@@ -21,6 +21,8 @@ pub mod output;
 #[cfg(feature = "gui")]
 pub mod render;
 pub mod structures;
+pub mod table;
+pub mod trajectory;
 #[cfg(feature = "gui")]
 pub mod ui;
 
