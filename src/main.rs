@@ -55,6 +55,10 @@ enum Command {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// The interactive viewer: ligament toggles with force and strain, flexion scrub and
+    /// playback, camera presets, heatmap, plots. Needs a display, except with --screenshot.
+    #[cfg(feature = "gui")]
+    View(ViewArgs),
     /// Check mesh files (STL, OBJ, PLY): closed, manifold, outward-oriented.
     CheckMesh {
         #[arg(required = true)]
@@ -86,6 +90,32 @@ struct ImportArgs {
     landmarks: Option<PathBuf>,
 }
 
+#[cfg(feature = "gui")]
+#[derive(clap::Args)]
+struct ViewArgs {
+    /// Model directory (default: import the embedded knee in memory).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// A `kneesim simulate` output directory to show (default: prescribed passive flexion
+    /// 0–120° computed on the model).
+    #[arg(long, value_name = "OUT")]
+    simulated: Option<PathBuf>,
+    /// Render the whole viewer headless (no display needed) into this PNG and exit.
+    #[arg(long, value_name = "FILE")]
+    screenshot: Option<PathBuf>,
+    /// Open the window, save what is on screen after N frames into FILE (PNG), and exit.
+    #[arg(long, num_args = 2, value_names = ["N", "FILE"], conflicts_with = "screenshot")]
+    screenshot_after: Option<Vec<String>>,
+    /// Flexion to show, degrees.
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+    flexion: Option<f64>,
+    /// Size of the --screenshot image, pixels.
+    #[arg(long, default_value_t = 1280)]
+    width: u32,
+    #[arg(long, default_value_t = 800)]
+    height: u32,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum SideArg {
     Auto,
@@ -106,6 +136,8 @@ fn main() -> ExitCode {
             ranges,
             output,
         }) => validate(&reference, &simulated, &ranges, output.as_deref()),
+        #[cfg(feature = "gui")]
+        Some(Command::View(args)) => view(&args),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
     };
     match result {
@@ -274,6 +306,29 @@ fn validate(
         println!("written to {}", dir.display());
     }
     Ok(())
+}
+
+#[cfg(feature = "gui")]
+fn view(args: &ViewArgs) -> Result<()> {
+    let screenshot_after = match args.screenshot_after.as_deref() {
+        Some([frames, file]) => Some(kneesim::ui::ScreenshotAfter {
+            frames: frames.parse().map_err(|_| {
+                Error::invalid(format!(
+                    "--screenshot-after: {frames:?} is not a frame count"
+                ))
+            })?,
+            file: PathBuf::from(file),
+        }),
+        _ => None,
+    };
+    let options = kneesim::ui::ViewOptions {
+        simulated: args.simulated.clone(),
+        screenshot: args.screenshot.clone(),
+        screenshot_after,
+        flexion_deg: args.flexion,
+        size_px: [args.width, args.height],
+    };
+    kneesim::ui::view(load_model(args.model.as_deref())?, &options)
 }
 
 fn check_meshes(files: &[PathBuf]) -> Result<()> {

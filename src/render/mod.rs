@@ -259,8 +259,9 @@ impl Renderer {
     }
 
     /// Draw like [`Renderer::draw`] but leave the frame on the GPU: the renderer's own colour
-    /// texture (sRGB, sampleable), valid until the next draw, for showing it on the same device
-    /// without a readback (the viewer registers it with egui-wgpu).
+    /// texture ([`readback::COLOR_FORMAT`], `COPY_SRC`), valid until the next draw, for
+    /// showing it on the same device without a readback (the viewer copies it into a texture
+    /// egui-wgpu samples).
     pub fn draw_to_texture(
         &mut self,
         camera: &Camera,

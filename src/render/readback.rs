@@ -72,10 +72,7 @@ impl Target {
             "kneesim color",
             COLOR_FORMAT,
             1,
-            // TEXTURE_BINDING: the viewer samples it in place (Renderer::draw_to_texture).
-            wgpu::TextureUsages::RENDER_ATTACHMENT
-                | wgpu::TextureUsages::COPY_SRC
-                | wgpu::TextureUsages::TEXTURE_BINDING,
+            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
         );
         let msaa = (sample_count > 1).then(|| {
             texture(

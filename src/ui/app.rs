@@ -10,13 +10,14 @@ use eframe::egui_wgpu::RenderState;
 use egui::{Key, Modifiers};
 use egui_plot::{Legend, Line, Plot, PlotPoints, VLine};
 
-use super::source::{SourceEvent, Trajectory, Worker, flexion_steps_deg};
+use super::source::{SourceEvent, Worker, dependent_motions, flexion_steps_deg};
 use super::state::{HeatmapQuantity, LIGAMENT_GROUPS, ViewerState};
 use super::view3d::SceneView;
 use crate::Result;
 use crate::analysis::Motion;
 use crate::model::KneeModel;
 use crate::render::{Scene, View};
+use crate::trajectory::{State, Trajectory};
 
 /// Where the viewer's states come from.
 #[derive(Debug, Clone, PartialEq)]
@@ -61,6 +62,8 @@ pub struct ViewerApp {
     /// The 3D view's last error (a GPU failure), shown in place of the view.
     view_error: Option<String>,
     adapter_name: String,
+    /// Flexion to show once every state is in (`--flexion`).
+    initial_flexion_deg: Option<f64>,
 }
 
 impl ViewerApp {
@@ -74,7 +77,7 @@ impl ViewerApp {
         wake: impl Fn() + Send + 'static,
     ) -> Result<ViewerApp> {
         let scene = Scene::from_model(&model);
-        let mut state = ViewerState::new(model.clone(), &scene);
+        let mut state = ViewerState::new(model.clone(), &scene)?;
         let view = render_state
             .map(|rs| SceneView::new(rs, &scene))
             .transpose()?;
@@ -106,7 +109,18 @@ impl ViewerApp {
             worker,
             view_error: None,
             adapter_name,
+            initial_flexion_deg: None,
         })
+    }
+
+    /// Show `flexion_deg` once every state has arrived (at once for a loaded trajectory).
+    pub fn with_flexion_deg(mut self, flexion_deg: f64) -> ViewerApp {
+        if self.worker.is_some() {
+            self.initial_flexion_deg = Some(flexion_deg);
+        } else {
+            self.state.set_flexion_deg(flexion_deg);
+        }
+        self
     }
 
     /// Take in the states the worker has sent.
@@ -117,7 +131,12 @@ impl ViewerApp {
         for event in worker.poll() {
             match event {
                 SourceEvent::State(s) => self.state.push_state(s),
-                SourceEvent::Finished => self.state.computing = false,
+                SourceEvent::Finished => {
+                    self.state.computing = false;
+                    if let Some(flexion) = self.initial_flexion_deg.take() {
+                        self.state.set_flexion_deg(flexion);
+                    }
+                }
                 SourceEvent::Failed(e) => {
                     self.state.computing = false;
                     self.state.error = Some(e);
@@ -314,11 +333,7 @@ fn view_name(view: View) -> &'static str {
 }
 
 /// One checkbox per group and per ligament, each ligament with its force and strain now.
-fn ligament_panel(
-    ui: &mut egui::Ui,
-    state: &mut ViewerState,
-    current: Option<&super::source::State>,
-) {
+fn ligament_panel(ui: &mut egui::Ui, state: &mut ViewerState, current: Option<&State>) {
     ui.heading("Ligaments");
     let readout = |i: usize| {
         current
@@ -328,7 +343,10 @@ fn ligament_panel(
     };
     let ligament_row = |ui: &mut egui::Ui, state: &mut ViewerState, i: usize| {
         ui.horizontal(|ui| {
-            ui.add_space(16.0);
+            ui.add_space(8.0);
+            // The ligament's colour in the force plot.
+            let (swatch, _) = ui.allocate_exact_size(egui::vec2(8.0, 8.0), egui::Sense::hover());
+            ui.painter().rect_filled(swatch, 1.0, series_color(i));
             let name = state.trajectory.ligaments[i].clone();
             ui.checkbox(&mut state.ligament_visible[i], name);
             ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
@@ -379,7 +397,7 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState) {
         .trajectory
         .states
         .iter()
-        .map(|s| s.coordinates.flexion_deg())
+        .map(State::flexion_deg)
         .collect();
     let series = |values: Vec<f64>| -> PlotPoints<'static> {
         flexion
@@ -394,13 +412,12 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState) {
             .trajectory
             .states
             .iter()
-            .map(|s| s.dependent_motions()[k])
+            .map(|s| dependent_motions(s)[k])
             .collect()
     };
     let marker = VLine::new("current", state.flexion_deg).color(egui::Color32::RED);
     let plot = |id: &'static str, y_label: &'static str| {
         Plot::new(id)
-            .legend(Legend::default())
             .x_axis_label("flexion (°)")
             .y_axis_label(y_label)
             .allow_drag(false)
@@ -408,22 +425,29 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState) {
             .allow_scroll(false)
     };
     ui.columns(3, |columns| {
-        plot("rotations", "°").show(&mut columns[0], |p| {
-            for k in 0..2 {
-                p.line(
-                    Line::new(Motion::ALL[k].column(), series(motion(k))).color(series_color(k)),
-                );
-            }
-            p.vline(marker.clone());
-        });
-        plot("translations", "mm").show(&mut columns[1], |p| {
-            for k in 2..5 {
-                p.line(
-                    Line::new(Motion::ALL[k].column(), series(motion(k))).color(series_color(k)),
-                );
-            }
-            p.vline(marker.clone());
-        });
+        plot("rotations", "°")
+            .legend(Legend::default())
+            .show(&mut columns[0], |p| {
+                for k in 0..2 {
+                    p.line(
+                        Line::new(Motion::ALL[k].column(), series(motion(k)))
+                            .color(series_color(k)),
+                    );
+                }
+                p.vline(marker.clone());
+            });
+        plot("translations", "mm")
+            .legend(Legend::default())
+            .show(&mut columns[1], |p| {
+                for k in 2..5 {
+                    p.line(
+                        Line::new(Motion::ALL[k].column(), series(motion(k)))
+                            .color(series_color(k)),
+                    );
+                }
+                p.vline(marker.clone());
+            });
+        // Fifteen series: no legend; each ligament's swatch in the panel gives its colour.
         plot("forces", "N").show(&mut columns[2], |p| {
             for (i, name) in state.trajectory.ligaments.iter().enumerate() {
                 if !state.ligament_visible[i] {

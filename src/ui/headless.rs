@@ -78,14 +78,14 @@ pub fn screenshot(
             time: Some(f64::from(frame) / 60.0),
             ..Default::default()
         };
-        let out = ctx.run_ui(input, |ui| app.ui(ui));
-        textures.append(out.textures_delta.clone());
+        let mut out = ctx.run_ui(input, |ui| app.ui(ui));
+        textures.append(std::mem::take(&mut out.textures_delta));
         output = Some(out);
     }
     let Some(output) = output else {
         unreachable!("three frames ran")
     };
-    paint(&ctx, render_state, &output.shapes, &textures, width, height)
+    paint(&ctx, render_state, &output.shapes, textures, width, height)
 }
 
 /// Paint egui's shapes with egui-wgpu into a new target and read it back.
@@ -93,7 +93,7 @@ fn paint(
     ctx: &egui::Context,
     rs: &RenderState,
     shapes: &[egui::epaint::ClippedShape],
-    textures: &egui::TexturesDelta,
+    mut textures: egui::TexturesDelta,
     width: u32,
     height: u32,
 ) -> Result<RgbaImage> {
@@ -104,9 +104,9 @@ fn paint(
     };
     let jobs = ctx.tessellate(shapes.to_vec(), ctx.pixels_per_point());
     let mut renderer = rs.renderer.write();
-    for (id, deltas) in &textures.set {
-        for delta in deltas {
-            renderer.update_texture(&rs.device, &rs.queue, *id, delta);
+    for (id, deltas) in textures.set.drain() {
+        for delta in &deltas {
+            renderer.update_texture(&rs.device, &rs.queue, id, delta);
         }
     }
     let mut encoder = rs
@@ -128,8 +128,8 @@ fn paint(
     target.copy_to_readback(&mut encoder);
     rs.queue
         .submit(user_buffers.into_iter().chain([encoder.finish()]));
-    for id in &textures.free {
-        renderer.free_texture(id);
+    for id in textures.free.drain() {
+        renderer.free_texture(&id);
     }
     drop(renderer);
     target.read_image(&rs.device)

@@ -14,14 +14,93 @@ pub mod state;
 mod view3d;
 pub mod window;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use image::RgbaImage;
 
 pub use app::{StateSource, ViewerApp};
 pub use state::{HeatmapQuantity, LIGAMENT_GROUPS, LigamentGroup, ViewerState};
+pub use window::ScreenshotAfter;
 
-use crate::Result;
+use crate::model::KneeModel;
+use crate::trajectory::Trajectory;
+use crate::{Error, Result};
+
+/// What `kneesim view` was asked for.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ViewOptions {
+    /// A simulation output directory to show instead of computing states.
+    pub simulated: Option<PathBuf>,
+    /// Render the whole UI headless into this PNG and exit.
+    pub screenshot: Option<PathBuf>,
+    /// Open the window, save what is on screen after N frames, and exit.
+    pub screenshot_after: Option<ScreenshotAfter>,
+    /// Flexion to show (degrees), once the states are in.
+    pub flexion_deg: Option<f64>,
+    /// Size of the headless screenshot, pixels.
+    pub size_px: [u32; 2],
+}
+
+/// `kneesim view`: the viewer of `model` in a window, or headless into a PNG.
+pub fn view(model: KneeModel, options: &ViewOptions) -> Result<()> {
+    let source = match &options.simulated {
+        Some(dir) => StateSource::Trajectory(simulated_trajectory(dir, &model)?),
+        None => StateSource::default(),
+    };
+    let model = Arc::new(model);
+    let Some(file) = &options.screenshot else {
+        return window::run_window(
+            model,
+            source,
+            options.flexion_deg,
+            options.screenshot_after.clone(),
+        );
+    };
+    let render_state = headless::render_state()?;
+    let mut app = ViewerApp::new(model, source, Some(&render_state), || {})?;
+    if let Some(flexion) = options.flexion_deg {
+        app = app.with_flexion_deg(flexion);
+    }
+    let [width, height] = options.size_px;
+    let image = headless::screenshot(&mut app, &render_state, width, height)?;
+    save_png(&image, file)?;
+    println!("viewer screenshot written to {}", file.display());
+    Ok(())
+}
+
+/// A simulation output directory, checked against the model it is shown on: the same side
+/// and the model's ligaments in the model's order (the viewer draws ligament `i` of the
+/// model with sample `i` of each state).
+pub fn simulated_trajectory(dir: &Path, model: &KneeModel) -> Result<Trajectory> {
+    let trajectory = Trajectory::read_dir(dir)?;
+    if trajectory.side != model.file.side {
+        return Err(Error::file(
+            dir,
+            format!(
+                "a {} knee's simulation, but the model is a {} knee",
+                trajectory.side.name(),
+                model.file.side.name()
+            ),
+        ));
+    }
+    let names: Vec<&str> = model
+        .file
+        .ligaments
+        .iter()
+        .map(|l| l.name.as_str())
+        .collect();
+    if trajectory.ligaments != names {
+        return Err(Error::file(
+            dir,
+            format!(
+                "ligaments {:?} differ from the model's {:?} (simulated with another model?)",
+                trajectory.ligaments, names
+            ),
+        ));
+    }
+    Ok(trajectory)
+}
 
 /// Write `image` as a PNG file, atomically (nothing half-written on failure).
 pub fn save_png(image: &RgbaImage, path: &Path) -> Result<()> {

@@ -1,124 +1,93 @@
 //! Where the viewer's states come from, and the worker thread that produces them.
 //!
-//! [`State`] and [`Trajectory`] carry the fields of the simulation result type
-//! (`crate::trajectory`, landing with the solver) that the viewer reads, under the same names,
-//! so that the viewer switches to the real type by changing one `use`. Until the solver lands
-//! the states come from [`PrescribedFlexion`]: the tibia placed at each commanded flexion by
-//! the Grood & Suntay inverse ([`tibia_body_pose`]), the other five joint coordinates held at
-//! their MRI values, with the ligament law and the contact law evaluated at that pose.
+//! The states are the simulation's own ([`crate::trajectory::State`]). Until the
+//! equilibrium solver lands they come from [`PrescribedFlexion`]: the tibia placed at each
+//! commanded flexion by the Grood & Suntay inverse ([`tibia_body_pose`]), the other five joint
+//! coordinates held at their MRI values, with the ligament law and the contact law evaluated
+//! at that pose (not an equilibrium: `converged` is false).
 //!
-//! Whatever computes states (prescribed kinematics now, the equilibrium solver later) runs
-//! behind one small interface, a [`Worker`]: a thread that sends [`SourceEvent`]s over a
-//! channel, one state at a time, so the UI shows each as soon as it exists and never waits.
+//! Whatever computes states (prescribed kinematics now, the solver later) runs behind one
+//! small interface, a [`Worker`]: a thread that sends [`SourceEvent`]s over a channel, one
+//! state at a time, so the UI shows each as soon as it exists and never waits.
 
 use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 
+use crate::Result;
+use crate::analysis::kinematics_csv::Phase;
 use crate::anatomy::frames::BoneFrame;
 use crate::anatomy::jcs::{
-    AnatomicalTranslations, JointCoordinates, clinical_translations, joint_coordinates,
-    tibia_body_pose,
+    JointCoordinates, clinical_translations, joint_coordinates, tibia_body_pose,
 };
 use crate::mechanics::contact::{BodyPoses, Compartment, DepthRate, TibiofemoralContact};
 use crate::mechanics::ligament::{LigamentParameters, ligament_state, path_length_mm};
 use crate::model::{Body, KneeModel, Side};
-use crate::{Error, Result};
+use crate::trajectory::{
+    ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State, Trajectory,
+};
 
-/// One ligament at one state.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct LigamentSample {
-    pub length_mm: f64,
-    /// (L − L0)/L0 (paper Eq. 2); negative while slack.
-    pub strain: f64,
-    pub force_n: f64,
+/// The five dependent motions of a state (paper §2.3.6), in [`crate::analysis::Motion::ALL`]
+/// order: abduction and external rotation in degrees, then S1–S3 in mm (the
+/// `medial_lateral_mm`, `anterior_posterior_mm`, `superior_inferior_mm` of kinematics.csv).
+pub fn dependent_motions(state: &State) -> [f64; 5] {
+    let c = &state.coordinates;
+    [
+        c.abduction_deg(),
+        c.external_rotation_deg(),
+        c.s1_mm,
+        c.s2_mm,
+        c.s3_mm,
+    ]
 }
 
-/// The knee at one step: joint coordinates, body poses, ligament readouts and per-vertex
-/// penetration (the subset of `trajectory::State` the viewer shows).
-#[derive(Debug, Clone, PartialEq)]
-pub struct State {
-    pub step: usize,
-    pub coordinates: JointCoordinates,
-    pub translations: AnatomicalTranslations,
-    /// Femur and tibia relative to the MRI pose (what `trajectory::State::body_poses` gives).
-    pub poses: BodyPoses,
-    /// Indexed like [`Trajectory::ligaments`].
-    pub ligaments: Vec<LigamentSample>,
-    /// Penetration of each tibial plate vertex (mm), medial then lateral
-    /// ([`Compartment::index`]), in the model mesh's vertex order.
-    pub penetration_mm: Option<[Vec<f32>; 2]>,
+/// Smallest and largest flexion of the states (degrees), `None` without states.
+pub fn flexion_range_deg(trajectory: &Trajectory) -> Option<(f64, f64)> {
+    let mut flexions = trajectory.states.iter().map(State::flexion_deg);
+    let first = flexions.next()?;
+    Some(flexions.fold((first, first), |(lo, hi), f| (lo.min(f), hi.max(f))))
 }
 
-impl State {
-    /// The five dependent motions (paper §2.3.6), in [`crate::analysis::Motion::ALL`] order:
-    /// abduction and external rotation in degrees, the three translations in mm.
-    pub fn dependent_motions(&self) -> [f64; 5] {
-        [
-            self.coordinates.abduction_deg(),
-            self.coordinates.external_rotation_deg(),
-            self.translations.medial_lateral_mm,
-            self.translations.anterior_posterior_mm,
-            self.translations.superior_inferior_mm,
-        ]
-    }
-}
-
-/// A run of states.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Trajectory {
-    pub side: Side,
-    pub ligaments: Vec<String>,
-    pub states: Vec<State>,
-}
-
-impl Trajectory {
-    pub fn ligament_index(&self, name: &str) -> Option<usize> {
-        self.ligaments.iter().position(|n| n == name)
-    }
-
-    /// Smallest and largest flexion of the states (degrees), `None` without states.
-    pub fn flexion_range_deg(&self) -> Option<(f64, f64)> {
-        let mut flexions = self.states.iter().map(|s| s.coordinates.flexion_deg());
-        let first = flexions.next()?;
-        Some(flexions.fold((first, first), |(lo, hi), f| (lo.min(f), hi.max(f))))
-    }
-
-    /// The knee at `flexion_deg`: linearly interpolated between the two consecutive states
-    /// whose flexions bracket it (the first such pair, i.e. the first flexing pass), or the
-    /// nearest state outside the range. Poses are interpolated as rigid motions (translation
-    /// lerp, rotation slerp); penetration is the nearer state's. `None` without states.
-    pub fn at_flexion(&self, flexion_deg: f64) -> Option<State> {
-        let flexion = |s: &State| s.coordinates.flexion_deg();
-        let bracket = self.states.windows(2).find(|w| {
-            let (a, b) = (flexion(&w[0]), flexion(&w[1]));
-            a.min(b) <= flexion_deg && flexion_deg <= a.max(b) && a != b
-        });
-        let Some([a, b]) = bracket else {
-            let nearest = self.states.iter().min_by(|s, t| {
-                (flexion(s) - flexion_deg)
-                    .abs()
-                    .total_cmp(&(flexion(t) - flexion_deg).abs())
-            })?;
-            return Some(nearest.clone());
-        };
-        let t = (flexion_deg - flexion(a)) / (flexion(b) - flexion(a));
-        Some(interpolate(a, b, t))
-    }
+/// The knee at `flexion_deg`: linearly interpolated between the two consecutive states whose
+/// flexions bracket it (the first such pair, i.e. the first flexing pass), or the nearest
+/// state outside the range. Frames are interpolated as rigid motions (origin lerp, rotation
+/// slerp); penetration and the solver's bookkeeping are the nearer state's. `None` without
+/// states.
+pub fn state_at_flexion(trajectory: &Trajectory, flexion_deg: f64) -> Option<State> {
+    let states = &trajectory.states;
+    let bracket = states.windows(2).find(|w| {
+        let (a, b) = (w[0].flexion_deg(), w[1].flexion_deg());
+        a.min(b) <= flexion_deg && flexion_deg <= a.max(b) && a != b
+    });
+    let Some([a, b]) = bracket else {
+        let nearest = states.iter().min_by(|s, t| {
+            (s.flexion_deg() - flexion_deg)
+                .abs()
+                .total_cmp(&(t.flexion_deg() - flexion_deg).abs())
+        })?;
+        return Some(nearest.clone());
+    };
+    let t = (flexion_deg - a.flexion_deg()) / (b.flexion_deg() - a.flexion_deg());
+    Some(interpolate(a, b, t))
 }
 
 fn lerp(a: f64, b: f64, t: f64) -> f64 {
     a + (b - a) * t
 }
 
+fn lerp_frame(a: &BoneFrame, b: &BoneFrame, t: f64) -> BoneFrame {
+    BoneFrame {
+        origin: a.origin + (b.origin - a.origin) * t,
+        rotation: a.rotation.slerp(&b.rotation, t),
+    }
+}
+
 fn interpolate(a: &State, b: &State, t: f64) -> State {
     let (ca, cb) = (&a.coordinates, &b.coordinates);
-    let (ta, tb) = (&a.translations, &b.translations);
-    let pose = |p: &Isometry3<f64>, q: &Isometry3<f64>| p.lerp_slerp(q, t);
+    let nearer = if t < 0.5 { a } else { b };
     State {
-        step: if t < 0.5 { a.step } else { b.step },
         coordinates: JointCoordinates {
             flexion: lerp(ca.flexion, cb.flexion, t),
             abduction: lerp(ca.abduction, cb.abduction, t),
@@ -127,15 +96,13 @@ fn interpolate(a: &State, b: &State, t: f64) -> State {
             s2_mm: lerp(ca.s2_mm, cb.s2_mm, t),
             s3_mm: lerp(ca.s3_mm, cb.s3_mm, t),
         },
-        translations: AnatomicalTranslations {
-            medial_lateral_mm: lerp(ta.medial_lateral_mm, tb.medial_lateral_mm, t),
-            anterior_posterior_mm: lerp(ta.anterior_posterior_mm, tb.anterior_posterior_mm, t),
-            superior_inferior_mm: lerp(ta.superior_inferior_mm, tb.superior_inferior_mm, t),
+        clinical: crate::anatomy::jcs::ClinicalTranslations {
+            q1_mm: lerp(a.clinical.q1_mm, b.clinical.q1_mm, t),
+            q2_mm: lerp(a.clinical.q2_mm, b.clinical.q2_mm, t),
+            q3_mm: lerp(a.clinical.q3_mm, b.clinical.q3_mm, t),
         },
-        poses: BodyPoses {
-            femur: pose(&a.poses.femur, &b.poses.femur),
-            tibia: pose(&a.poses.tibia, &b.poses.tibia),
-        },
+        femur_frame: lerp_frame(&a.femur_frame, &b.femur_frame, t),
+        tibia_frame: lerp_frame(&a.tibia_frame, &b.tibia_frame, t),
         ligaments: a
             .ligaments
             .iter()
@@ -146,28 +113,17 @@ fn interpolate(a: &State, b: &State, t: f64) -> State {
                 force_n: lerp(la.force_n, lb.force_n, t),
             })
             .collect(),
-        penetration_mm: if t < 0.5 {
-            a.penetration_mm.clone()
-        } else {
-            b.penetration_mm.clone()
-        },
+        contact: [0, 1].map(|i| {
+            let (x, y) = (&a.contact[i], &b.contact[i]);
+            ContactSummary {
+                force_n: lerp(x.force_n, y.force_n, t),
+                max_penetration_mm: lerp(x.max_penetration_mm, y.max_penetration_mm, t),
+                area_mm2: lerp(x.area_mm2, y.area_mm2, t),
+                centre_of_pressure_mm: nearer.contact[i].centre_of_pressure_mm,
+            }
+        }),
+        ..nearer.clone()
     }
-}
-
-/// A bone's anatomical frame from `model.toml`'s `[frames.NAME]`.
-pub fn model_frame(model: &KneeModel, name: &str) -> Result<BoneFrame> {
-    let entry = model
-        .file
-        .frames
-        .get(name)
-        .ok_or_else(|| Error::invalid(format!("model.toml has no [frames.{name}]")))?;
-    BoneFrame::from_axes(
-        Point3::from(entry.origin_mm),
-        Vector3::from(entry.x_axis),
-        Vector3::from(entry.y_axis),
-        Vector3::from(entry.z_axis),
-    )
-    .map_err(|e| Error::invalid(format!("model.toml [frames.{name}]: {e}")))
 }
 
 /// States of prescribed passive flexion: the femur fixed at its MRI pose, the tibia placed by
@@ -175,8 +131,7 @@ pub fn model_frame(model: &KneeModel, name: &str) -> Result<BoneFrame> {
 /// stand-in until the solver lands), ligaments and contact evaluated there.
 pub struct PrescribedFlexion {
     side: Side,
-    femur_frame: BoneFrame,
-    tibia_frame: BoneFrame,
+    frames: ModelFrames,
     mri_coordinates: JointCoordinates,
     /// Per model ligament: its path (body, MRI-pose point) and its law, `None` when the
     /// ligament is disabled in the model (no force).
@@ -189,13 +144,11 @@ impl PrescribedFlexion {
     /// strain at full extension).
     pub fn new(model: &KneeModel) -> Result<PrescribedFlexion> {
         let side = model.file.side;
-        let femur_frame = model_frame(model, "femur")?;
-        let tibia_frame = model_frame(model, "tibia")?;
-        let mri_coordinates = joint_coordinates(&femur_frame, &tibia_frame, side)?;
+        let frames = ModelFrames::of(model)?;
+        let mri_coordinates = joint_coordinates(&frames.femur, &frames.tibia, side)?;
         let mut source = PrescribedFlexion {
             side,
-            femur_frame,
-            tibia_frame,
+            frames,
             mri_coordinates,
             ligaments: Vec::new(),
             contact: TibiofemoralContact::from_model(model)?,
@@ -229,8 +182,8 @@ impl PrescribedFlexion {
         let femur = Isometry3::identity();
         let tibia = tibia_body_pose(
             &femur,
-            &self.femur_frame,
-            &self.tibia_frame,
+            &self.frames.femur,
+            &self.frames.tibia,
             &self.coordinates_at(flexion_deg),
             self.side,
         );
@@ -262,16 +215,25 @@ impl PrescribedFlexion {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        let tibia_world = self.tibia_frame.transformed(&poses.tibia);
-        let translations =
-            clinical_translations(&self.femur_frame, &tibia_world)?.anatomical(self.side);
-        let contact = self.contact.evaluate(
+        let femur_frame = self.frames.femur.transformed(&poses.femur);
+        let tibia_frame = self.frames.tibia.transformed(&poses.tibia);
+        let clinical = clinical_translations(&femur_frame, &tibia_frame)?;
+        let patches = self.contact.evaluate(
             &poses,
-            &tibia_world.origin,
+            &tibia_frame.origin,
             [DepthRate::Static, DepthRate::Static],
         )?;
+        let contact = Compartment::ALL.map(|c| {
+            let p = &patches[c.index()];
+            ContactSummary {
+                force_n: p.force_on_tibia_n.norm(),
+                max_penetration_mm: p.max_penetration_mm,
+                area_mm2: p.contact_area_mm2,
+                centre_of_pressure_mm: p.centre_of_pressure_mm,
+            }
+        });
         let penetration = Compartment::ALL.map(|c| {
-            contact[c.index()]
+            patches[c.index()]
                 .penetration_mm
                 .iter()
                 .map(|&d| d as f32)
@@ -279,11 +241,21 @@ impl PrescribedFlexion {
         });
         Ok(State {
             step,
+            cycle: 1,
+            phase: Phase::Flexing,
             coordinates,
-            translations,
-            poses,
+            clinical,
+            femur_frame,
+            tibia_frame,
             ligaments,
+            contact,
             penetration_mm: Some(penetration),
+            load: ExternalLoad::default(),
+            // Prescribed, not solved: no equilibrium, no residual.
+            converged: false,
+            iterations: 0,
+            residual_force_n: f64::NAN,
+            residual_moment_nmm: f64::NAN,
         })
     }
 }
@@ -435,22 +407,33 @@ impl std::fmt::Debug for Worker {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{Rotation3, Vector3};
 
     fn state(step: usize, flexion_deg: f64, force_n: f64) -> State {
+        let frame = |z: f64| BoneFrame {
+            origin: Point3::new(0.0, 0.0, z),
+            rotation: Rotation3::from_axis_angle(&Vector3::x_axis(), -flexion_deg.to_radians()),
+        };
         State {
             step,
+            cycle: 1,
+            phase: Phase::Flexing,
             coordinates: JointCoordinates::from_deg(flexion_deg, 0.0, 0.0, 0.0, 0.0, 0.0),
-            translations: AnatomicalTranslations::default(),
-            poses: BodyPoses {
-                femur: Isometry3::identity(),
-                tibia: Isometry3::translation(0.0, 0.0, -flexion_deg),
-            },
+            clinical: Default::default(),
+            femur_frame: frame(0.0),
+            tibia_frame: frame(-flexion_deg),
             ligaments: vec![LigamentSample {
                 length_mm: 30.0,
                 strain: 0.0,
                 force_n,
             }],
+            contact: Default::default(),
             penetration_mm: None,
+            load: ExternalLoad::default(),
+            converged: true,
+            iterations: 3,
+            residual_force_n: 0.0,
+            residual_moment_nmm: 0.0,
         }
     }
 
@@ -465,14 +448,16 @@ mod tests {
                 state(2, 20.0, 50.0),
             ],
         };
-        let s = trajectory.at_flexion(12.5).unwrap();
-        assert!((s.coordinates.flexion_deg() - 12.5).abs() < 1e-9);
+        let s = state_at_flexion(&trajectory, 12.5).unwrap();
+        assert!((s.flexion_deg() - 12.5).abs() < 1e-9);
         assert!((s.ligaments[0].force_n - 87.5).abs() < 1e-9);
-        assert!((s.poses.tibia.translation.z + 12.5).abs() < 1e-9);
+        assert!((s.tibia_frame.origin.z + 12.5).abs() < 1e-9);
+        let angle = s.tibia_frame.rotation.angle().to_degrees();
+        assert!((angle - 12.5).abs() < 1e-9, "{angle}");
         // Outside the range: the nearest state.
-        assert_eq!(trajectory.at_flexion(-5.0).unwrap().step, 0);
-        assert_eq!(trajectory.at_flexion(90.0).unwrap().step, 2);
-        assert_eq!(trajectory.flexion_range_deg(), Some((0.0, 20.0)));
+        assert_eq!(state_at_flexion(&trajectory, -5.0).unwrap().step, 0);
+        assert_eq!(state_at_flexion(&trajectory, 90.0).unwrap().step, 2);
+        assert_eq!(flexion_range_deg(&trajectory), Some((0.0, 20.0)));
     }
 
     #[test]

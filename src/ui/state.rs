@@ -5,10 +5,12 @@ use std::sync::Arc;
 
 use nalgebra::{Point3, Vector3};
 
-use super::source::{State, Trajectory};
+use super::source::{flexion_range_deg, state_at_flexion};
+use crate::Result;
 use crate::mechanics::contact::{BodyPoses, Compartment};
 use crate::model::{Body, KneeModel};
 use crate::render::{Bounds, Camera, FrameState, LigamentLine, OrbitCamera, Scene, View};
+use crate::trajectory::{ModelFrames, State, Trajectory};
 
 /// A named group of ligament bundles with one checkbox (paper §2.3.1's fifteen bundles).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -93,6 +95,7 @@ pub struct ViewerState {
     pub error: Option<String>,
     /// Whether states are still arriving.
     pub computing: bool,
+    frames: ModelFrames,
     bounds: Bounds,
     lateral: [f32; 3],
     /// Scene mesh index of each tibial plate ([`Compartment::index`] order).
@@ -101,7 +104,8 @@ pub struct ViewerState {
 
 impl ViewerState {
     /// The state for `model` drawn as `scene`, with no states yet, looking from anterior.
-    pub fn new(model: Arc<KneeModel>, scene: &Scene) -> ViewerState {
+    /// Errors when the model has no bone frames.
+    pub fn new(model: Arc<KneeModel>, scene: &Scene) -> Result<ViewerState> {
         let bounds = scene.bounds().unwrap_or(Bounds {
             min: [-1.0; 3],
             max: [1.0; 3],
@@ -130,20 +134,21 @@ impl ViewerState {
             heatmap_max_mm: 2.0,
             error: None,
             computing: false,
+            frames: ModelFrames::of(&model)?,
             bounds,
             lateral: scene.lateral,
             plate_meshes: Compartment::ALL.map(|c| scene.mesh_index(c.structure().name())),
             model,
         };
         state.set_view(View::Anterior);
-        state
+        Ok(state)
     }
 
     /// Append a state that has arrived from the source; the view follows the newest state
     /// while states are arriving and nothing plays.
     pub fn push_state(&mut self, state: State) {
         let follow = self.computing && !self.playback.playing;
-        let flexion = state.coordinates.flexion_deg();
+        let flexion = state.flexion_deg();
         self.trajectory.states.push(state);
         if follow || self.trajectory.states.len() == 1 {
             self.flexion_deg = flexion;
@@ -152,7 +157,7 @@ impl ViewerState {
 
     /// Flexion range of the trajectory, degrees ((0, 0) without states).
     pub fn flexion_range_deg(&self) -> (f64, f64) {
-        self.trajectory.flexion_range_deg().unwrap_or((0.0, 0.0))
+        flexion_range_deg(&self.trajectory).unwrap_or((0.0, 0.0))
     }
 
     /// Move to `flexion_deg`, clamped to the trajectory's range.
@@ -195,7 +200,7 @@ impl ViewerState {
 
     /// The knee at the current flexion, `None` before the first state.
     pub fn current(&self) -> Option<State> {
-        self.trajectory.at_flexion(self.flexion_deg)
+        state_at_flexion(&self.trajectory, self.flexion_deg)
     }
 
     /// Index of the ligament called `name`.
@@ -270,7 +275,7 @@ impl ViewerState {
             return frame;
         };
         let forces: Vec<f64> = state.ligaments.iter().map(|l| l.force_n).collect();
-        let mut frame = posed_frame(&self.model, &state.poses, &forces);
+        let mut frame = posed_frame(&self.model, &state.body_poses(&self.frames), &forces);
         self.hide_ligaments(&mut frame);
         if let (HeatmapQuantity::Penetration, Some(penetration)) =
             (self.heatmap, &state.penetration_mm)

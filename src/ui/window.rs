@@ -83,6 +83,7 @@ fn save_color_image(image: &egui::ColorImage, file: &Path) -> Result<()> {
 pub fn run_window(
     model: Arc<KneeModel>,
     source: StateSource,
+    flexion_deg: Option<f64>,
     screenshot: Option<ScreenshotAfter>,
 ) -> Result<()> {
     if !display_available() {
@@ -112,9 +113,13 @@ pub fn run_window(
         options,
         Box::new(move |cc| {
             let ctx = cc.egui_ctx.clone();
-            let app = ViewerApp::new(model, source, cc.wgpu_render_state.as_ref(), move || {
-                ctx.request_repaint()
-            })?;
+            let mut app =
+                ViewerApp::new(model, source, cc.wgpu_render_state.as_ref(), move || {
+                    ctx.request_repaint()
+                })?;
+            if let Some(flexion) = flexion_deg {
+                app = app.with_flexion_deg(flexion);
+            }
             Ok(Box::new(WindowApp {
                 app,
                 screenshot,
