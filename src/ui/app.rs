@@ -64,6 +64,8 @@ pub struct ViewerApp {
     adapter_name: String,
     /// Flexion to show once every state is in (`--flexion`).
     initial_flexion_deg: Option<f64>,
+    /// Where the 3D view was last drawn, points.
+    scene_rect: Option<egui::Rect>,
 }
 
 impl ViewerApp {
@@ -110,6 +112,7 @@ impl ViewerApp {
             view_error: None,
             adapter_name,
             initial_flexion_deg: None,
+            scene_rect: None,
         })
     }
 
@@ -155,6 +158,11 @@ impl ViewerApp {
             self.poll_source();
             std::thread::sleep(std::time::Duration::from_millis(2));
         }
+    }
+
+    /// Where the 3D view was last drawn (points), `None` before the first frame.
+    pub fn scene_rect(&self) -> Option<egui::Rect> {
+        self.scene_rect
     }
 
     /// Frames the 3D view has actually drawn (unchanged frames are not redrawn).
@@ -253,8 +261,7 @@ impl ViewerApp {
                 }
             }
             ui.separator();
-            ui.label("heatmap");
-            egui::ComboBox::from_id_salt("heatmap")
+            egui::ComboBox::from_label("heatmap")
                 .selected_text(state.heatmap.label())
                 .show_ui(ui, |ui| {
                     for q in HeatmapQuantity::ALL {
@@ -281,6 +288,7 @@ impl ViewerApp {
 
     fn scene(&mut self, ui: &mut egui::Ui) {
         let rect = ui.available_rect_before_wrap();
+        self.scene_rect = Some(rect);
         let response = ui.allocate_rect(rect, egui::Sense::drag());
         if response.dragged() {
             let d = response.drag_delta();
@@ -362,7 +370,8 @@ fn ligament_panel(ui: &mut egui::Ui, state: &mut ViewerState, current: Option<&S
                 continue;
             }
             let mixed = state.group_visible(group).is_none();
-            let mut all = state.group_visible(group).unwrap_or(true);
+            // A mixed group shows unchecked, so that a click shows every member.
+            let mut all = state.group_visible(group).unwrap_or(false);
             if ui
                 .add(egui::Checkbox::new(&mut all, group.name).indeterminate(mixed))
                 .changed()
