@@ -121,6 +121,45 @@ fn unchecking_aacl_hides_its_line() {
 }
 
 #[test]
+fn removing_aacl_from_mechanics_recomputes_without_it() {
+    let mut harness = viewer();
+    harness.state_mut().state.set_flexion_deg(20.0);
+    harness.run();
+    let aacl = harness.state().state.ligament_index("aACL").unwrap();
+    let pacl = harness.state().state.ligament_index("pACL").unwrap();
+    let before = harness.state().state.current().unwrap();
+    assert!(before.ligaments[aacl].force_n > 20.0);
+    harness.get_by_label("aACL").click_secondary();
+    harness.run();
+    harness.get_by_label("Remove aACL from mechanics").click();
+    harness.run_steps(2);
+    assert!(
+        !harness.state().state.model.file.ligaments[aacl].enabled,
+        "computing {}",
+        harness.state().state.computing
+    );
+    harness.state_mut().wait_for_states();
+    harness.run();
+    let state = &harness.state().state;
+    assert!(!state.model.file.ligaments[aacl].enabled);
+    assert_eq!(state.trajectory.states.len(), 121, "every state recomputed");
+    assert!((state.flexion_deg - 20.0).abs() < 1e-9, "back at 20°");
+    let after = state.current().unwrap();
+    assert_eq!(after.ligaments[aacl].force_n, 0.0);
+    // Prescribed kinematics: the other bundles are where they were.
+    assert_eq!(after.ligaments[pacl], before.ligaments[pacl]);
+    harness.get_by_label("removed");
+    // Still drawn (hiding is the checkbox's job), now slack grey.
+    let frame = state.frame_state();
+    assert!(
+        frame
+            .ligaments
+            .iter()
+            .any(|l| l.visible && l.force_n == 0.0)
+    );
+}
+
+#[test]
 fn mcl_group_checkbox_hides_all_five_bundles() {
     let mut harness = viewer();
     harness.get_by_label("MCL").click();

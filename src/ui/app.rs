@@ -66,6 +66,10 @@ pub struct ViewerApp {
     initial_flexion_deg: Option<f64>,
     /// Where the 3D view was last drawn, points.
     scene_rect: Option<egui::Rect>,
+    /// The computed source (re-run when a ligament leaves or rejoins the mechanics); `None`
+    /// for a loaded trajectory.
+    computed: Option<StateSource>,
+    wake: Arc<dyn Fn() + Send + Sync>,
 }
 
 impl ViewerApp {
@@ -76,44 +80,78 @@ impl ViewerApp {
         model: Arc<KneeModel>,
         source: StateSource,
         render_state: Option<&RenderState>,
-        wake: impl Fn() + Send + 'static,
+        wake: impl Fn() + Send + Sync + 'static,
     ) -> Result<ViewerApp> {
+        let wake: Arc<dyn Fn() + Send + Sync> = Arc::new(wake);
         let scene = Scene::from_model(&model);
-        let mut state = ViewerState::new(model.clone(), &scene)?;
+        let state = ViewerState::new(model.clone(), &scene)?;
         let view = render_state
             .map(|rs| SceneView::new(rs, &scene))
             .transpose()?;
         let adapter_name = render_state
             .map(|rs| rs.adapter.get_info().name)
             .unwrap_or_else(|| "no GPU adapter".into());
-        let worker = match source {
-            StateSource::PrescribedFlexion {
-                max_flexion_deg,
-                steps,
-            } => {
-                state.computing = true;
-                Some(Worker::prescribed_flexion(
-                    model,
-                    flexion_steps_deg(0.0, max_flexion_deg, steps),
-                    wake,
-                ))
-            }
-            StateSource::Trajectory(trajectory) => {
-                for s in trajectory.states {
-                    state.push_state(s);
-                }
-                None
-            }
-        };
-        Ok(ViewerApp {
+        let mut app = ViewerApp {
             state,
             view,
-            worker,
+            worker: None,
             view_error: None,
             adapter_name,
             initial_flexion_deg: None,
             scene_rect: None,
-        })
+            computed: None,
+            wake,
+        };
+        match source {
+            StateSource::Trajectory(trajectory) => {
+                for s in trajectory.states {
+                    app.state.push_state(s);
+                }
+            }
+            computed => {
+                app.computed = Some(computed);
+                app.start_worker();
+            }
+        }
+        Ok(app)
+    }
+
+    /// (Re)compute the states of the current model on a worker thread.
+    fn start_worker(&mut self) {
+        let Some(StateSource::PrescribedFlexion {
+            max_flexion_deg,
+            steps,
+        }) = self.computed
+        else {
+            return;
+        };
+        self.state.trajectory.states.clear();
+        self.state.computing = true;
+        self.state.error = None;
+        let wake = self.wake.clone();
+        self.worker = Some(Worker::prescribed_flexion(
+            self.state.model.clone(),
+            flexion_steps_deg(0.0, max_flexion_deg, steps),
+            move || wake(),
+        ));
+    }
+
+    /// Take ligament `index` out of the mechanics (a rupture, a resection) or put it back, and
+    /// recompute every state without (with) it; the view returns to the current flexion.
+    pub fn set_in_mechanics(&mut self, index: usize, in_mechanics: bool) {
+        if self.computed.is_none() {
+            self.state.error =
+                Some("a loaded simulation is fixed: simulate again without the ligament".into());
+            return;
+        }
+        let mut model = (*self.state.model).clone();
+        let Some(ligament) = model.file.ligaments.get_mut(index) else {
+            return;
+        };
+        ligament.enabled = in_mechanics;
+        self.state.model = Arc::new(model);
+        self.initial_flexion_deg = Some(self.state.flexion_deg);
+        self.start_worker();
     }
 
     /// Show `flexion_deg` once every state has arrived (at once for a loaded trajectory).
@@ -182,11 +220,15 @@ impl ViewerApp {
         let current = self.state.current();
 
         egui::Panel::top("controls").show(ui, |ui| self.controls(ui));
-        egui::Panel::left("ligaments")
+        let mechanics_change = egui::Panel::left("ligaments")
             .resizable(false)
             .show(ui, |ui| {
                 ligament_panel(ui, &mut self.state, current.as_ref())
-            });
+            })
+            .inner;
+        if let Some((index, in_mechanics)) = mechanics_change {
+            self.set_in_mechanics(index, in_mechanics);
+        }
         egui::Panel::bottom("plots")
             .resizable(false)
             .exact_size(190.0)
@@ -195,8 +237,12 @@ impl ViewerApp {
     }
 
     /// Space plays and pauses, arrows step the flexion, 1–6 pick camera presets. The keys
-    /// are consumed first so that no focused widget also acts on them.
+    /// are consumed first so that no focused widget also acts on them — except while a text
+    /// field (a slider's typed value) has the keyboard.
     fn keyboard(&mut self, ctx: &egui::Context) {
+        if ctx.egui_wants_keyboard_input() {
+            return;
+        }
         ctx.input_mut(|input| {
             if input.consume_key(Modifiers::NONE, Key::Space) {
                 self.state.toggle_play();
@@ -340,25 +386,46 @@ fn view_name(view: View) -> &'static str {
     }
 }
 
-/// One checkbox per group and per ligament, each ligament with its force and strain now.
-fn ligament_panel(ui: &mut egui::Ui, state: &mut ViewerState, current: Option<&State>) {
+/// One checkbox per group and per ligament, each ligament with its force and strain now; a
+/// ligament's context menu takes it out of the mechanics (or back): that request is returned.
+fn ligament_panel(
+    ui: &mut egui::Ui,
+    state: &mut ViewerState,
+    current: Option<&State>,
+) -> Option<(usize, bool)> {
     ui.heading("Ligaments");
-    let readout = |i: usize| {
+    let readout = |i: usize, in_mechanics: bool| {
+        if !in_mechanics {
+            return "removed".to_string();
+        }
         current
             .and_then(|s| s.ligaments.get(i))
             .map(|l| format!("{:6.1} N {:5.1} %", l.force_n, 100.0 * l.strain))
             .unwrap_or_default()
     };
-    let ligament_row = |ui: &mut egui::Ui, state: &mut ViewerState, i: usize| {
+    let mut change = None;
+    let mut ligament_row = |ui: &mut egui::Ui, state: &mut ViewerState, i: usize| {
         ui.horizontal(|ui| {
             ui.add_space(8.0);
             // The ligament's colour in the force plot.
             let (swatch, _) = ui.allocate_exact_size(egui::vec2(8.0, 8.0), egui::Sense::hover());
             ui.painter().rect_filled(swatch, 1.0, series_color(i));
             let name = state.trajectory.ligaments[i].clone();
-            ui.checkbox(&mut state.ligament_visible[i], name);
+            let in_mechanics = state.model.file.ligaments.get(i).is_some_and(|l| l.enabled);
+            ui.checkbox(&mut state.ligament_visible[i], name.as_str())
+                .context_menu(|ui| {
+                    let action = if in_mechanics {
+                        format!("Remove {name} from mechanics")
+                    } else {
+                        format!("Restore {name} to mechanics")
+                    };
+                    if ui.button(action).clicked() {
+                        change = Some((i, !in_mechanics));
+                        ui.close();
+                    }
+                });
             ui.with_layout(egui::Layout::right_to_left(egui::Align::Center), |ui| {
-                ui.monospace(readout(i));
+                ui.monospace(readout(i, in_mechanics));
             });
         });
     };
@@ -390,6 +457,7 @@ fn ligament_panel(ui: &mut egui::Ui, state: &mut ViewerState, current: Option<&S
             }
         }
     });
+    change
 }
 
 /// Colour of series `i` of a plot: egui_plot's automatic palette, fixed by index.

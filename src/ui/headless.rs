@@ -55,8 +55,90 @@ pub fn render_state() -> Result<RenderState> {
     Ok(state)
 }
 
-/// Run `frames` frames of the whole UI at `width`×`height` physical pixels (1 pixel per
-/// point) and return the last one as an image. The states are complete first.
+/// The whole UI painted off screen, frame after frame, into one target.
+pub struct HeadlessUi {
+    ctx: egui::Context,
+    render_state: RenderState,
+    target: Target,
+    frames: u32,
+}
+
+impl HeadlessUi {
+    /// A `width`×`height` pixel UI (1 pixel per point) on `render_state`'s device.
+    pub fn new(render_state: &RenderState, width: u32, height: u32) -> Result<HeadlessUi> {
+        Ok(HeadlessUi {
+            ctx: egui::Context::default(),
+            render_state: render_state.clone(),
+            target: Target::new(&render_state.device, width, height, 1)?,
+            frames: 0,
+        })
+    }
+
+    /// Run one frame of `app` (at 60 frames per second of simulated time), paint it and
+    /// wait for the GPU; with `readback`, return the picture.
+    pub fn frame(&mut self, app: &mut ViewerApp, readback: bool) -> Result<Option<RgbaImage>> {
+        let (width, height) = (self.target.width, self.target.height);
+        let input = egui::RawInput {
+            screen_rect: Some(egui::Rect::from_min_size(
+                egui::Pos2::ZERO,
+                egui::vec2(width as f32, height as f32),
+            )),
+            time: Some(f64::from(self.frames) / 60.0),
+            predicted_dt: 1.0 / 60.0,
+            ..Default::default()
+        };
+        self.frames += 1;
+        let output = self.ctx.run_ui(input, |ui| app.ui(ui));
+        let rs = &self.render_state;
+        let screen = egui_wgpu::ScreenDescriptor {
+            size_in_pixels: [width, height],
+            pixels_per_point: output.pixels_per_point,
+        };
+        let jobs = self.ctx.tessellate(output.shapes, output.pixels_per_point);
+        let mut textures = output.textures_delta;
+        let mut renderer = rs.renderer.write();
+        for (id, deltas) in textures.set.drain() {
+            for delta in &deltas {
+                renderer.update_texture(&rs.device, &rs.queue, id, delta);
+            }
+        }
+        let mut encoder = rs
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("kneesim ui"),
+            });
+        let user_buffers =
+            renderer.update_buffers(&rs.device, &rs.queue, &mut encoder, &jobs, &screen);
+        {
+            let mut pass = encoder
+                .begin_render_pass(&wgpu::RenderPassDescriptor {
+                    label: Some("kneesim ui"),
+                    color_attachments: &[Some(self.target.color_attachment(wgpu::Color::BLACK))],
+                    ..Default::default()
+                })
+                .forget_lifetime();
+            renderer.render(&mut pass, &jobs, &screen);
+        }
+        if readback {
+            self.target.copy_to_readback(&mut encoder);
+        }
+        rs.queue
+            .submit(user_buffers.into_iter().chain([encoder.finish()]));
+        for id in textures.free.drain() {
+            renderer.free_texture(&id);
+        }
+        drop(renderer);
+        if readback {
+            return self.target.read_image(&rs.device).map(Some);
+        }
+        rs.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::invalid(format!("GPU: {e}")))?;
+        Ok(None)
+    }
+}
+
+/// The whole UI (panels and 3D view) at `width`×`height` pixels, once every state is in.
 pub fn screenshot(
     app: &mut ViewerApp,
     render_state: &RenderState,
@@ -65,72 +147,13 @@ pub fn screenshot(
 ) -> Result<RgbaImage> {
     readback::check_size(width, height)?;
     app.wait_for_states();
-    let ctx = egui::Context::default();
-    let mut textures = egui::TexturesDelta::default();
-    let mut output = None;
+    let mut ui = HeadlessUi::new(render_state, width, height)?;
     // Frames until the layout settles (egui sizes panels from the previous frame).
-    for frame in 0..3 {
-        let input = egui::RawInput {
-            screen_rect: Some(egui::Rect::from_min_size(
-                egui::Pos2::ZERO,
-                egui::vec2(width as f32, height as f32),
-            )),
-            time: Some(f64::from(frame) / 60.0),
-            ..Default::default()
-        };
-        let mut out = ctx.run_ui(input, |ui| app.ui(ui));
-        textures.append(std::mem::take(&mut out.textures_delta));
-        output = Some(out);
+    for _ in 0..2 {
+        ui.frame(app, false)?;
     }
-    let Some(output) = output else {
-        unreachable!("three frames ran")
+    let Some(image) = ui.frame(app, true)? else {
+        unreachable!("a readback frame returns its image")
     };
-    paint(&ctx, render_state, &output.shapes, textures, width, height)
-}
-
-/// Paint egui's shapes with egui-wgpu into a new target and read it back.
-fn paint(
-    ctx: &egui::Context,
-    rs: &RenderState,
-    shapes: &[egui::epaint::ClippedShape],
-    mut textures: egui::TexturesDelta,
-    width: u32,
-    height: u32,
-) -> Result<RgbaImage> {
-    let target = Target::new(&rs.device, width, height, 1)?;
-    let screen = egui_wgpu::ScreenDescriptor {
-        size_in_pixels: [width, height],
-        pixels_per_point: ctx.pixels_per_point(),
-    };
-    let jobs = ctx.tessellate(shapes.to_vec(), ctx.pixels_per_point());
-    let mut renderer = rs.renderer.write();
-    for (id, deltas) in textures.set.drain() {
-        for delta in &deltas {
-            renderer.update_texture(&rs.device, &rs.queue, id, delta);
-        }
-    }
-    let mut encoder = rs
-        .device
-        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("kneesim ui"),
-        });
-    let user_buffers = renderer.update_buffers(&rs.device, &rs.queue, &mut encoder, &jobs, &screen);
-    {
-        let mut pass = encoder
-            .begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("kneesim ui"),
-                color_attachments: &[Some(target.color_attachment(wgpu::Color::BLACK))],
-                ..Default::default()
-            })
-            .forget_lifetime();
-        renderer.render(&mut pass, &jobs, &screen);
-    }
-    target.copy_to_readback(&mut encoder);
-    rs.queue
-        .submit(user_buffers.into_iter().chain([encoder.finish()]));
-    for id in textures.free.drain() {
-        renderer.free_texture(&id);
-    }
-    drop(renderer);
-    target.read_image(&rs.device)
+    Ok(image)
 }
