@@ -171,7 +171,7 @@ impl ViewerApp {
         };
         for event in worker.poll() {
             match event {
-                SourceEvent::State(s) => self.state.push_state(s),
+                SourceEvent::State(s) => self.state.push_state(*s),
                 SourceEvent::Finished => {
                     self.state.computing = false;
                     if let Some(flexion) = self.initial_flexion_deg.take() {

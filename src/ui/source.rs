@@ -133,11 +133,13 @@ pub struct PrescribedFlexion {
     side: Side,
     frames: ModelFrames,
     mri_coordinates: JointCoordinates,
-    /// Per model ligament: its path (body, MRI-pose point) and its law, `None` when the
-    /// ligament is disabled in the model (no force).
-    ligaments: Vec<(Vec<(Body, Point3<f64>)>, Option<LigamentParameters>)>,
+    ligaments: Vec<PrescribedLigament>,
     contact: TibiofemoralContact,
 }
+
+/// A model ligament's path (body, MRI-pose point) and its law, `None` when the ligament is
+/// disabled in the model (no force).
+type PrescribedLigament = (Vec<(Body, Point3<f64>)>, Option<LigamentParameters>);
 
 impl PrescribedFlexion {
     /// Slack lengths from the lengths at 0° flexion (paper Eq. 3: the reference strain is the
@@ -283,8 +285,8 @@ pub fn flexion_steps_deg(from_deg: f64, to_deg: f64, count: usize) -> Vec<f64> {
 /// What a [`Worker`] reports.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SourceEvent {
-    /// The next state, in order.
-    State(State),
+    /// The next state, in order (boxed: a state is large, the other events are not).
+    State(Box<State>),
     /// No more states.
     Finished,
     /// The work stopped with this one-line error.
@@ -315,7 +317,7 @@ impl Worker {
                     wake();
                     delivered
                 };
-                let result = job(&|state| send(SourceEvent::State(state), &sender));
+                let result = job(&|state| send(SourceEvent::State(Box::new(state)), &sender));
                 send(
                     match result {
                         Ok(()) => SourceEvent::Finished,

@@ -131,9 +131,8 @@ pub fn run_window(
         }),
     )
     .map_err(|e| Error::invalid(format!("viewer window: {e}")))?;
-    let result = match outcome.lock() {
+    match outcome.lock() {
         Ok(mut r) => std::mem::replace(&mut *r, Ok(())),
         Err(_) => Err(Error::invalid("viewer window: the app panicked")),
-    };
-    result
+    }
 }
