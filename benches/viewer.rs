@@ -15,7 +15,7 @@ const VIEW_PX: [u32; 2] = [1280, 720];
 fn scrubbing_frame(c: &mut Criterion) {
     let model = Arc::new(kneesim::import::embedded_model().unwrap().0);
     let rs = render_state().unwrap();
-    let mut app = ViewerApp::new(model, StateSource::default(), Some(&rs), || {}).unwrap();
+    let mut app = ViewerApp::new(model, StateSource::prescribed(), Some(&rs), || {}).unwrap();
     app.wait_for_states();
     // Size the window so that the central 3D view is 1280×720: measure the panels once.
     let mut probe = HeadlessUi::new(&rs, 1600, 1000).unwrap();

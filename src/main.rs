@@ -15,7 +15,8 @@ use std::process::ExitCode;
 /// Patient-specific tibiofemoral knee models from segmented MRI.
 ///
 /// With no command, runs the main job on the embedded knee: imports it into
-/// `kneesim-out/model` and prints its structures.
+/// `kneesim-out/model`, prints its structures, simulates passive flexion into
+/// `kneesim-out/passive-flexion` and draws its Figures 6 and 8 into `figures/` there.
 #[derive(Parser)]
 #[command(name = "kneesim", version, about, long_about)]
 struct Cli {
@@ -51,7 +52,8 @@ enum Command {
         /// Flexion range `A:B` in degrees (inclusive); several allowed; default the overlap.
         #[arg(long = "range", value_name = "A:B")]
         ranges: Vec<kneesim::analysis::FlexionRange>,
-        /// Directory for validation.csv and validation.json (default: print only).
+        /// Directory for validation.csv, validation.json and Figures 6 and 7 (PNG, SVG)
+        /// (default: print only).
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
@@ -59,6 +61,18 @@ enum Command {
     /// playback, camera presets, heatmap, plots. Needs a display, except with --screenshot.
     #[cfg(feature = "gui")]
     View(ViewArgs),
+    /// Draw Figures 6 (dependent motions) and 8 (ligament forces) of a simulation output
+    /// directory as PNG and SVG.
+    Plot {
+        /// Simulation output directory (kinematics.csv, ligaments.csv, … from `simulate`).
+        out: PathBuf,
+        /// Directory for the figures (default: OUT/figures).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Solve a protocol's quasi-static equilibria and write kinematics.csv, frames.csv,
+    /// ligaments.csv, contact.csv, loads.csv and summary.json.
+    Simulate(SimulateArgs),
     /// Check mesh files (STL, OBJ, PLY): closed, manifold, outward-oriented.
     CheckMesh {
         #[arg(required = true)]
@@ -116,6 +130,34 @@ struct ViewArgs {
     height: u32,
 }
 
+#[derive(clap::Args)]
+struct SimulateArgs {
+    /// Model directory (default: import the embedded knee in memory).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// What to simulate.
+    #[arg(long, value_enum, default_value_t = ProtocolArg::PassiveFlexion)]
+    protocol: ProtocolArg,
+    /// Passive flexion: cycles from full extension to the maximum and back (paper §2.3.5).
+    #[arg(long, default_value_t = 4)]
+    cycles: u32,
+    /// Passive flexion: the maximum flexion, degrees.
+    #[arg(long, default_value_t = 112.0)]
+    max_flexion: f64,
+    /// Passive flexion: the flexion step, degrees.
+    #[arg(long, default_value_t = 1.0)]
+    step: f64,
+    /// Output directory.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ProtocolArg {
+    /// Four cycles 0 → 112° → 0 at 1° (paper §2.3.5).
+    PassiveFlexion,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum SideArg {
     Auto,
@@ -138,6 +180,8 @@ fn main() -> ExitCode {
         }) => validate(&reference, &simulated, &ranges, output.as_deref()),
         #[cfg(feature = "gui")]
         Some(Command::View(args)) => view(&args),
+        Some(Command::Plot { out, output }) => plot(&out, output.as_deref()),
+        Some(Command::Simulate(args)) => simulate(&args).map(|_| ()),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
     };
     match result {
@@ -149,19 +193,58 @@ fn main() -> ExitCode {
     }
 }
 
-/// The main job on the embedded knee.
+/// The main job on the embedded knee: import it, then run the paper's passive flexion.
 fn main_job() -> Result<()> {
-    let out = PathBuf::from("kneesim-out").join("model");
+    let root = PathBuf::from("kneesim-out");
+    let model_dir = root.join("model");
     let args = ImportArgs {
         segmentation: None,
-        output: out,
+        output: model_dir.clone(),
         labels: None,
         meshes: Vec::new(),
         side: SideArg::Auto,
         landmarks: None,
     };
     run_import(&args)?;
+    println!();
+    simulate(&SimulateArgs {
+        model: Some(model_dir),
+        protocol: ProtocolArg::PassiveFlexion,
+        cycles: 4,
+        max_flexion: 112.0,
+        step: 1.0,
+        output: root.join("passive-flexion"),
+    })?;
+    plot(&root.join("passive-flexion"), None)?;
     Ok(())
+}
+
+fn simulate(args: &SimulateArgs) -> Result<kneesim::protocol::Simulation> {
+    let protocol = match args.protocol {
+        ProtocolArg::PassiveFlexion => kneesim::protocol::PassiveFlexion {
+            cycles: args.cycles,
+            max_flexion_deg: args.max_flexion,
+            step_deg: args.step,
+        },
+    };
+    // Arguments first: a typo should not wait for the import.
+    let steps = protocol.steps()?.len();
+    let model = load_model(args.model.as_deref())?;
+    let bar = progress_bar(steps as u64, "solving");
+    let options = kneesim::solver::SolverOptions::default();
+    let simulation = kneesim::protocol::passive_flexion(&model, &protocol, &options, |s| {
+        bar.set_message(format!("{:.0}°", s.flexion_deg()));
+        bar.inc(1);
+    })
+    .map_err(|e| match &args.model {
+        Some(dir) => e.in_file(dir),
+        None => e,
+    })?;
+    bar.finish_and_clear();
+    simulation.write_dir(&args.output)?;
+    print!("{}", simulation.report());
+    println!("written to {}", args.output.display());
+    Ok(simulation)
 }
 
 fn run_import(args: &ImportArgs) -> Result<ImportReport> {
@@ -294,14 +377,17 @@ fn validate(
     ranges: &[kneesim::analysis::FlexionRange],
     output: Option<&Path>,
 ) -> Result<()> {
-    let report = kneesim::analysis::validate(reference, simulated, ranges)?;
+    let comparison = kneesim::analysis::compare(reference, simulated, ranges)?;
+    let report = &comparison.report;
     print!("{}", report.table());
     if let Some(dir) = output {
+        let figures = kneesim::analysis::plots::validation_figures(&comparison)?;
         kneesim::output::write_directory_atomically(dir, |tmp| {
             std::fs::write(tmp.join(kneesim::output::OUTPUT_MARKER), "")
                 .map_err(|e| Error::io(tmp, e))?;
             report.write_csv(&tmp.join("validation.csv"))?;
-            report.write_json(&tmp.join("validation.json"))
+            report.write_json(&tmp.join("validation.json"))?;
+            kneesim::analysis::plots::write_figures(tmp, &figures).map(|_| ())
         })?;
         println!("written to {}", dir.display());
     }
@@ -329,6 +415,13 @@ fn view(args: &ViewArgs) -> Result<()> {
         size_px: [args.width, args.height],
     };
     kneesim::ui::view(load_model(args.model.as_deref())?, &options)
+}
+
+fn plot(out: &Path, output: Option<&Path>) -> Result<()> {
+    for path in kneesim::analysis::plots::plot_output_dir(out, output)? {
+        println!("{}", path.display());
+    }
+    Ok(())
 }
 
 fn check_meshes(files: &[PathBuf]) -> Result<()> {

@@ -35,7 +35,7 @@ fn knee() -> Arc<KneeModel> {
 /// kittest harness that paints with the same egui-wgpu renderer the 3D view registers with.
 fn viewer() -> Harness<'static, ViewerApp> {
     let rs = render_state().unwrap();
-    let mut app = ViewerApp::new(knee(), StateSource::default(), Some(&rs), || {}).unwrap();
+    let mut app = ViewerApp::new(knee(), StateSource::prescribed(), Some(&rs), || {}).unwrap();
     app.wait_for_states();
     Harness::builder()
         .with_size(SIZE)

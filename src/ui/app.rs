@@ -16,6 +16,7 @@ use super::view3d::SceneView;
 use crate::Result;
 use crate::analysis::Motion;
 use crate::model::KneeModel;
+use crate::protocol::PassiveFlexion;
 use crate::render::{Scene, View};
 use crate::trajectory::{State, Trajectory};
 
@@ -25,17 +26,29 @@ pub enum StateSource {
     /// Prescribed passive flexion computed on a worker thread, `steps` states from 0° to
     /// `max_flexion_deg` ([`super::source::PrescribedFlexion`]).
     PrescribedFlexion { max_flexion_deg: f64, steps: usize },
+    /// Passive flexion solved to equilibrium on a worker thread, state by state.
+    Solver(PassiveFlexion),
     /// A trajectory already in memory (e.g. read from a simulation output directory).
     Trajectory(Trajectory),
 }
 
-impl Default for StateSource {
-    /// 0–120° in 1° steps: the passive flexion range of the paper's cadaver tests (§2.3.5).
-    fn default() -> Self {
+impl StateSource {
+    /// Prescribed flexion 0–120° in 1° steps.
+    pub fn prescribed() -> Self {
         StateSource::PrescribedFlexion {
             max_flexion_deg: 120.0,
             steps: 121,
         }
+    }
+}
+
+impl Default for StateSource {
+    /// One cycle of the paper's passive flexion (0 → 112° → 0 at 1°, §2.3.5), solved.
+    fn default() -> Self {
+        StateSource::Solver(PassiveFlexion {
+            cycles: 1,
+            ..PassiveFlexion::default()
+        })
     }
 }
 
@@ -118,22 +131,27 @@ impl ViewerApp {
 
     /// (Re)compute the states of the current model on a worker thread.
     fn start_worker(&mut self) {
-        let Some(StateSource::PrescribedFlexion {
-            max_flexion_deg,
-            steps,
-        }) = self.computed
-        else {
-            return;
+        let wake = self.wake.clone();
+        let wake = move || wake();
+        let model = self.state.model.clone();
+        let worker = match &self.computed {
+            Some(StateSource::PrescribedFlexion {
+                max_flexion_deg,
+                steps,
+            }) => Worker::prescribed_flexion(
+                model,
+                flexion_steps_deg(0.0, *max_flexion_deg, *steps),
+                wake,
+            ),
+            Some(StateSource::Solver(protocol)) => {
+                Worker::solve_passive_flexion(model, protocol.clone(), wake)
+            }
+            Some(StateSource::Trajectory(_)) | None => return,
         };
         self.state.trajectory.states.clear();
         self.state.computing = true;
         self.state.error = None;
-        let wake = self.wake.clone();
-        self.worker = Some(Worker::prescribed_flexion(
-            self.state.model.clone(),
-            flexion_steps_deg(0.0, max_flexion_deg, steps),
-            move || wake(),
-        ));
+        self.worker = Some(worker);
     }
 
     /// Take ligament `index` out of the mechanics (a rupture, a resection) or put it back, and

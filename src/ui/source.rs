@@ -25,6 +25,8 @@ use crate::anatomy::jcs::{
 use crate::mechanics::contact::{BodyPoses, Compartment, DepthRate, TibiofemoralContact};
 use crate::mechanics::ligament::{LigamentParameters, ligament_state, path_length_mm};
 use crate::model::{Body, KneeModel, Side};
+use crate::protocol::PassiveFlexion;
+use crate::solver::SolverOptions;
 use crate::trajectory::{
     ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State, Trajectory,
 };
@@ -361,6 +363,30 @@ impl Worker {
                     }
                 }
                 Ok(())
+            },
+            wake,
+        )
+    }
+
+    /// Passive flexion of `model` solved to equilibrium ([`crate::protocol::passive_flexion`]),
+    /// each state sent as soon as it is solved. The solve runs to its end even when nobody
+    /// listens any more (the solver has no cancel).
+    pub fn solve_passive_flexion(
+        model: Arc<KneeModel>,
+        protocol: PassiveFlexion,
+        wake: impl Fn() + Send + 'static,
+    ) -> Worker {
+        Worker::spawn(
+            move |send| {
+                crate::protocol::passive_flexion(
+                    &model,
+                    &protocol,
+                    &SolverOptions::default(),
+                    |state| {
+                        send(state.clone());
+                    },
+                )
+                .map(|_| ())
             },
             wake,
         )
