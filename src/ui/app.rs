@@ -144,7 +144,7 @@ impl ViewerApp {
                 wake,
             ),
             Some(StateSource::Solver(protocol)) => {
-                Worker::solve_passive_flexion(model, protocol.clone(), wake)
+                Worker::solve_passive_flexion(model, *protocol, wake)
             }
             Some(StateSource::Trajectory(_)) | None => return,
         };

@@ -3,13 +3,13 @@
 
 use std::sync::Arc;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 
 use super::source::{flexion_range_deg, state_at_flexion};
 use crate::Result;
-use crate::mechanics::contact::{BodyPoses, Compartment};
-use crate::model::{Body, KneeModel};
-use crate::render::{Bounds, Camera, FrameState, LigamentLine, OrbitCamera, Scene, View};
+use crate::mechanics::contact::Compartment;
+use crate::model::KneeModel;
+use crate::render::{Bounds, Camera, FrameState, OrbitCamera, Scene, View};
 use crate::trajectory::{ModelFrames, State, Trajectory};
 
 /// A named group of ligament bundles with one checkbox (paper §2.3.1's fifteen bundles).
@@ -275,7 +275,7 @@ impl ViewerState {
             return frame;
         };
         let forces: Vec<f64> = state.ligaments.iter().map(|l| l.force_n).collect();
-        let mut frame = posed_frame(&self.model, &state.body_poses(&self.frames), &forces);
+        let mut frame = FrameState::posed(&self.model, &state.body_poses(&self.frames), &forces);
         self.hide_ligaments(&mut frame);
         if let (HeatmapQuantity::Penetration, Some(penetration)) =
             (self.heatmap, &state.penetration_mm)
@@ -308,40 +308,4 @@ impl ViewerState {
             line.visible = visible;
         }
     }
-}
-
-/// The femur and tibia at `poses` (the patella, which has no joint in the tibiofemoral model,
-/// rides with the femur), each ligament straight between its attachments carried by their
-/// bodies, with tension `forces_n[i]` for model ligament `i`.
-// TODO(render branch): `FrameState::posed` does exactly this; use it once it is on main.
-fn posed_frame(model: &KneeModel, poses: &BodyPoses, forces_n: &[f64]) -> FrameState {
-    let place = |body: Body, p: [f64; 3]| {
-        let pose = match body {
-            Body::Femur => &poses.femur,
-            Body::Tibia | Body::Fibula => &poses.tibia,
-        };
-        let p = pose * Point3::from(p);
-        [p.x as f32, p.y as f32, p.z as f32]
-    };
-    let ligaments = model
-        .file
-        .ligaments
-        .iter()
-        .enumerate()
-        .flat_map(|(i, ligament)| {
-            let force_n = forces_n.get(i).copied().unwrap_or(0.0) as f32;
-            ligament.path.windows(2).map(move |pair| LigamentLine {
-                from: place(pair[0].body, pair[0].position_mm),
-                to: place(pair[1].body, pair[1].position_mm),
-                force_n,
-                visible: true,
-            })
-        })
-        .collect();
-    FrameState {
-        body_transforms: Vec::new(),
-        ligaments,
-        scalars: Vec::new(),
-    }
-    .with_isometries(&[poses.femur, poses.tibia, poses.femur])
 }
