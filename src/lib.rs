@@ -26,5 +26,7 @@ pub mod solver;
 pub mod structures;
 pub mod table;
 pub mod trajectory;
+#[cfg(feature = "gui")]
+pub mod ui;
 
 pub use error::{Error, Result};

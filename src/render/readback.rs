@@ -107,6 +107,11 @@ impl Target {
         })
     }
 
+    /// The single-sample colour texture every frame ends in (resolved, with MSAA).
+    pub fn color_texture(&self) -> &wgpu::Texture {
+        &self.color
+    }
+
     /// The colour attachment clearing to `clear` (linear), resolving MSAA if any.
     pub fn color_attachment(&self, clear: wgpu::Color) -> wgpu::RenderPassColorAttachment<'_> {
         let (view, resolve_target) = match &self.msaa {
