@@ -4,8 +4,10 @@
 
 #![cfg(feature = "gui")]
 
+use std::path::Path;
 use std::process::Command;
 use std::sync::{Arc, OnceLock};
+use std::time::{Duration, Instant};
 
 use eframe::egui;
 use egui::accesskit::Role;
@@ -14,10 +16,16 @@ use egui_kittest::{Harness, SnapshotOptions, wgpu::WgpuTestRenderer};
 use image::RgbaImage;
 use kneesim::anatomy::jcs::joint_coordinates;
 use kneesim::model::KneeModel;
+use kneesim::protocol::PassiveFlexion;
 use kneesim::render::scene::{bodies, isometry_to_transform};
 use kneesim::render::{Camera, Colormap, Scene, View};
+use kneesim::solver::{KneeSystem, SolverOptions};
 use kneesim::trajectory::ModelFrames;
+use kneesim::trajectory::{ExternalLoad, Trajectory};
+use kneesim::ui::exports::{CSV_DIR, FRAMES_DIR, UI_PNG, VIEW_PNG};
 use kneesim::ui::headless::render_state;
+use kneesim::ui::live::free_coordinates;
+use kneesim::ui::source::{SourceEvent, Worker, state_at_flexion};
 use kneesim::ui::{StateSource, ViewerApp};
 
 /// The UI size of every test, points (= pixels).
@@ -34,14 +42,51 @@ fn knee() -> Arc<KneeModel> {
 /// The viewer on the embedded knee with its prescribed-flexion states all in, under a
 /// kittest harness that paints with the same egui-wgpu renderer the 3D view registers with.
 fn viewer() -> Harness<'static, ViewerApp> {
+    viewer_of(StateSource::prescribed(), true)
+}
+
+/// The viewer of `source` (its states all in when `wait`).
+fn viewer_of(source: StateSource, wait: bool) -> Harness<'static, ViewerApp> {
     let rs = render_state().unwrap();
-    let mut app = ViewerApp::new(knee(), StateSource::prescribed(), Some(&rs), || {}).unwrap();
-    app.wait_for_states();
+    let mut app = ViewerApp::new(knee(), source, Some(&rs), || {}).unwrap();
+    if wait {
+        app.wait_for_states();
+    }
     Harness::builder()
         .with_size(SIZE)
         .with_step_dt(STEP_DT_S)
         .renderer(WgpuTestRenderer::from_render_state(rs))
         .build_ui_state(|ui, app: &mut ViewerApp| app.ui(ui), app)
+}
+
+/// Step the harness (real time passing) until `done`, at most `timeout_s` seconds.
+fn step_until(
+    harness: &mut Harness<'static, ViewerApp>,
+    timeout_s: f64,
+    what: &str,
+    mut done: impl FnMut(&ViewerApp) -> bool,
+) -> u32 {
+    let start = Instant::now();
+    let mut frames = 0;
+    while !done(harness.state()) {
+        assert!(
+            start.elapsed().as_secs_f64() < timeout_s,
+            "{what}: not done after {timeout_s} s ({frames} frames)"
+        );
+        harness.step();
+        frames += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    frames
+}
+
+/// A short solved passive flexion: 0 → `max` → 0 every `step` degrees, one cycle.
+fn short_flexion(max_flexion_deg: f64, step_deg: f64) -> StateSource {
+    StateSource::passive_flexion(PassiveFlexion {
+        cycles: 1,
+        max_flexion_deg,
+        step_deg,
+    })
 }
 
 /// Pixels inside the 3D view within `tolerance` of `color` (8-bit sRGB) in every channel.
@@ -430,4 +475,412 @@ fn window_screenshot_under_xvfb() {
         bg_pixels > total / 10 && bg_pixels < total * 9 / 10,
         "{bg_pixels} of {total} background pixels in the view"
     );
+}
+
+#[test]
+fn live_solve_between_steps_is_a_converged_equilibrium() {
+    // Steps every 5°: 37.3° lies between the states at 35° and 40°.
+    let mut harness = viewer_of(short_flexion(60.0, 5.0), true);
+    assert!(!harness.state().state.at_computed_state() || harness.state().state.flexion_deg == 0.0);
+    harness
+        .get_by_role_and_label(Role::Slider, "flexion (°)")
+        .set_value_accesskit(37.3);
+    harness.run();
+    step_until(&mut harness, 60.0, "live solve at 37.3°", |app| {
+        !app.live_solve_pending()
+    });
+    harness.run();
+    let app = harness.state();
+    assert_eq!(app.state.flexion_deg, 37.3);
+    harness.get_by_label("flexion 37.3°");
+    let shown = app.state.current().unwrap();
+    let options = SolverOptions::default();
+    assert!(
+        (shown.flexion_deg() - 37.3).abs() < 1e-9,
+        "{}",
+        shown.flexion_deg()
+    );
+    assert!(shown.converged, "the live solve did not converge");
+    assert!(
+        shown.residual_force_n <= options.force_tolerance_n,
+        "{}",
+        shown.residual_force_n
+    );
+    assert!(shown.residual_moment_nmm <= options.moment_tolerance_nmm);
+    // Independently of the viewer: the solver's equations at the shown pose balance, while
+    // the interpolation of the 35° and 40° equilibria does not.
+    let mut system = KneeSystem::new(&knee()).unwrap();
+    system.initialise(&options).unwrap();
+    let flexion = 37.3f64.to_radians();
+    let at = |system: &mut KneeSystem, state: &kneesim::trajectory::State| {
+        let e = system
+            .evaluate(flexion, &free_coordinates(state), &ExternalLoad::default())
+            .unwrap();
+        KneeSystem::residuals(&e)
+    };
+    let (force_n, moment_nmm) = at(&mut system, &shown);
+    // The state's coordinates come back through the Grood & Suntay angles of its frames:
+    // allow their rounding.
+    assert!(force_n <= 1.01 * options.force_tolerance_n, "{force_n} N");
+    assert!(
+        moment_nmm <= 1.01 * options.moment_tolerance_nmm,
+        "{moment_nmm} N·mm"
+    );
+    let interpolated = state_at_flexion(&app.state.trajectory, 37.3).unwrap();
+    let (interpolated_n, _) = at(&mut system, &interpolated);
+    assert!(
+        interpolated_n > 10.0 * options.force_tolerance_n,
+        "the interpolation is an equilibrium too ({interpolated_n} N): the test cannot tell"
+    );
+    // The renderer gets the solved tibia.
+    let frames = ModelFrames::of(&knee()).unwrap();
+    let expected = isometry_to_transform(&shown.body_poses(&frames).tibia);
+    let drawn = app.state.frame_state().transform(bodies::TIBIA);
+    for (c, e) in drawn.iter().flatten().zip(expected.iter().flatten()) {
+        assert!((c - e).abs() < 1e-4, "{drawn:?} vs {expected:?}");
+    }
+    let ms = app.state.live_solve_ms.unwrap();
+    eprintln!("live solve at 37.3° from the 35° state: {ms:.2} ms (dev profile)");
+    harness.get_by_label_contains("live solve");
+}
+
+#[test]
+fn scrubbing_while_streaming_stays_put() {
+    // 1° steps to 60°: about 120 solves, still streaming when the slider moves.
+    let mut harness = viewer_of(short_flexion(60.0, 1.0), false);
+    step_until(&mut harness, 120.0, "six states", |app| {
+        app.state.trajectory.states.len() >= 6
+    });
+    assert!(harness.state().state.computing);
+    let target = harness.state().state.trajectory.states[3].flexion_deg();
+    harness
+        .get_by_role_and_label(Role::Slider, "flexion (°)")
+        .set_value_accesskit(target);
+    harness.step();
+    let held = harness.state().state.flexion_deg;
+    assert!((held - target).abs() < 1e-9, "{held}");
+    let n = harness.state().state.trajectory.states.len();
+    step_until(&mut harness, 120.0, "more states", |app| {
+        app.state.trajectory.states.len() >= n + 5 || !app.state.computing
+    });
+    let state = &harness.state().state;
+    assert!(state.trajectory.states.len() > n, "no state arrived");
+    let state = &harness.state().state;
+    assert_eq!(
+        state.flexion_deg, held,
+        "the view jumped to the newest state"
+    );
+}
+
+#[test]
+fn a_superseded_solve_is_cancelled() {
+    let steps = PassiveFlexion {
+        cycles: 1,
+        max_flexion_deg: 60.0,
+        step_deg: 1.0,
+    }
+    .steps()
+    .unwrap();
+    let total = steps.len();
+    let mut worker = Worker::solve_steps(knee(), steps, || {});
+    let count = |events: Vec<SourceEvent>, ended: &mut Option<SourceEvent>| {
+        let mut n = 0;
+        for e in events {
+            match e {
+                SourceEvent::State(_) => n += 1,
+                other => *ended = Some(other),
+            }
+        }
+        n
+    };
+    let mut ended = None;
+    let mut got = 0;
+    let start = Instant::now();
+    while got < 3 {
+        got += count(worker.poll(), &mut ended);
+        assert!(start.elapsed() < Duration::from_secs(120), "no states");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    worker.cancel();
+    let at_cancel = got;
+    while !worker.is_finished() {
+        got += count(worker.poll(), &mut ended);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    worker.join();
+    assert_eq!(ended, Some(SourceEvent::Finished));
+    // The step being solved when the cancel came may still arrive, nothing after it.
+    assert!(
+        got <= at_cancel + 1,
+        "{got} states of {total} after a cancel at {at_cancel}"
+    );
+}
+
+#[test]
+fn scenario_acl_deficient_resolves_without_the_acl() {
+    let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
+    let intact = harness.state().state.trajectory.clone();
+    let aacl = intact.ligament_index("aACL").unwrap();
+    let pacl = intact.ligament_index("pACL").unwrap();
+    let taut = intact
+        .states
+        .iter()
+        .map(|s| s.ligaments[aacl].force_n)
+        .fold(0.0, f64::max);
+    assert!(taut > 1.0, "aACL is never taut intact: {taut} N");
+    harness.get_by_label("scenario").click();
+    harness.run();
+    harness.get_by_label("ACL-deficient").click();
+    harness.step();
+    assert_eq!(
+        harness.state().scenario,
+        kneesim::ui::Scenario::AclDeficient
+    );
+    harness.state_mut().wait_for_states();
+    harness.run();
+    let state = &harness.state().state;
+    assert!(!state.model.file.ligaments[aacl].enabled);
+    assert!(!state.model.file.ligaments[pacl].enabled);
+    assert_eq!(state.trajectory.states.len(), intact.states.len());
+    for s in &state.trajectory.states {
+        assert_eq!(s.ligaments[aacl].force_n, 0.0);
+        assert_eq!(s.ligaments[pacl].force_n, 0.0);
+    }
+    // Without the bundles that were taut, the equilibrium moves.
+    let moved = intact
+        .states
+        .iter()
+        .zip(&state.trajectory.states)
+        .map(|(a, b)| (free_coordinates(a) - free_coordinates(b)).abs().max())
+        .fold(0.0, f64::max);
+    assert!(moved > 1e-3, "the ACL-deficient knee did not move: {moved}");
+    assert_eq!(harness.get_all_by_label("removed").count(), 2);
+}
+
+#[test]
+fn dragging_draws_at_reduced_resolution_then_full() {
+    let mut harness = viewer();
+    harness.run();
+    let rect = harness.state().scene_rect().unwrap();
+    let full = [rect.width(), rect.height()].map(|v| v.round() as u32);
+    assert_eq!(harness.state().scene_drawn_size_px(), Some(full));
+    let reduced = harness.state().interactive_draws();
+    harness.event(egui::Event::PointerMoved(rect.center()));
+    harness.event(egui::Event::PointerButton {
+        pos: rect.center(),
+        button: egui::PointerButton::Primary,
+        pressed: true,
+        modifiers: Default::default(),
+    });
+    harness.state_mut().state.set_flexion_deg(44.0);
+    harness.step();
+    // Half the size each way: a quarter of the fragments.
+    assert_eq!(
+        harness.state().scene_drawn_size_px(),
+        Some(full.map(|v| (v as f32 * 0.5).round() as u32))
+    );
+    assert!(harness.state().interactive_draws() > reduced);
+    harness.event(egui::Event::PointerButton {
+        pos: rect.center(),
+        button: egui::PointerButton::Primary,
+        pressed: false,
+        modifiers: Default::default(),
+    });
+    harness.step();
+    harness.step();
+    assert_eq!(
+        harness.state().scene_drawn_size_px(),
+        Some(full),
+        "the still view"
+    );
+}
+
+/// Run the frame that takes the click, then frames until the task has ended.
+fn wait_for_task(harness: &mut Harness<'static, ViewerApp>, what: &str) -> (u32, String) {
+    harness.step();
+    let frames = step_until(harness, 300.0, what, |app| !app.busy());
+    harness.step();
+    let message = harness.state().message.clone().unwrap_or_default();
+    (frames, message)
+}
+
+fn png_size(path: &Path) -> (u32, u32) {
+    image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgba8()
+        .dimensions()
+}
+
+#[test]
+fn export_buttons_write_their_files() {
+    // Seven solved states 0 → 30° → 0: quick to render.
+    let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
+    let n = harness.state().state.trajectory.states.len();
+    assert_eq!(n, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exports");
+    harness.state_mut().export_dir = out.display().to_string();
+    harness.state_mut().state.set_flexion_deg(20.0);
+    harness.run();
+
+    harness.get_by_label("PNG of viewer").click();
+    let (_, message) = wait_for_task(&mut harness, "PNG of the viewer");
+    assert!(message.contains("written to"), "{message}");
+    let shot = image::open(out.join(UI_PNG)).unwrap().to_rgba8();
+    assert_eq!(shot.dimensions(), (SIZE[0] as u32, SIZE[1] as u32));
+    assert!(distinct_colors(&shot) > 500);
+
+    harness.get_by_label("PNG of 3D view").click();
+    let (_, message) = wait_for_task(&mut harness, "PNG of the 3D view");
+    assert!(message.contains("written to"), "{message}");
+    let rect = harness.state().scene_rect().unwrap();
+    let view = image::open(out.join(VIEW_PNG)).unwrap().to_rgba8();
+    assert_eq!(
+        view.dimensions(),
+        (rect.width().round() as u32, rect.height().round() as u32)
+    );
+    let bg = kneesim::render::scene::BACKGROUND_SRGB;
+    let bg_pixels = view.pixels().filter(|p| p.0[..3] == bg[..]).count();
+    let total = (view.width() * view.height()) as usize;
+    assert!(
+        bg_pixels > total / 10 && bg_pixels < total * 9 / 10,
+        "{bg_pixels} of {total}"
+    );
+
+    harness.get_by_label("PNG sequence").click();
+    harness.step();
+    harness.step();
+    // The UI keeps running while the frames render: frames pass, the progress bar shows.
+    harness.get_by_role(Role::ProgressIndicator);
+    let (frames, message) = wait_for_task(&mut harness, "PNG sequence");
+    assert!(message.contains("written to"), "{message}");
+    eprintln!("{frames} UI frames ran during the PNG sequence export");
+    for i in 0..n {
+        let file = out.join(FRAMES_DIR).join(format!("frame_{i:05}.png"));
+        assert_eq!(png_size(&file), (1280, 720));
+    }
+    assert!(
+        !out.join(FRAMES_DIR)
+            .join(format!("frame_{n:05}.png"))
+            .exists()
+    );
+
+    harness.get_by_label("Movie").click();
+    let (_, message) = wait_for_task(&mut harness, "movie");
+    assert!(message.contains("knee.apng"), "{message}");
+    let file = std::fs::File::open(out.join("knee.apng")).unwrap();
+    let decoder = image::codecs::png::PngDecoder::new(std::io::BufReader::new(file)).unwrap();
+    let movie_frames = image::AnimationDecoder::into_frames(decoder.apng().unwrap()).count();
+    assert_eq!(movie_frames, n);
+
+    harness.get_by_label("CSV files").click();
+    let (_, message) = wait_for_task(&mut harness, "CSV files");
+    assert!(message.contains("written to"), "{message}");
+    let written = Trajectory::read_dir(&out.join(CSV_DIR)).unwrap();
+    let shown = &harness.state().state.trajectory;
+    assert_eq!(written.states.len(), n);
+    for (w, s) in written.states.iter().zip(&shown.states) {
+        assert!((w.flexion_deg() - s.flexion_deg()).abs() < 1e-6);
+        assert!((w.coordinates.s2_mm - s.coordinates.s2_mm).abs() < 1e-6);
+        assert_eq!(w.converged, s.converged);
+    }
+    // Nothing but the files and their directories (no temporary leftovers).
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let mut expected = [CSV_DIR, FRAMES_DIR, "knee.apng", UI_PNG, VIEW_PNG];
+    expected.sort();
+    assert_eq!(names, expected);
+
+    // A directory that cannot be made is a one-line error in the status line.
+    let blocker = dir.path().join("file");
+    std::fs::write(&blocker, "").unwrap();
+    harness.state_mut().export_dir = blocker.join("sub").display().to_string();
+    harness.get_by_label("CSV files").click();
+    let (_, message) = wait_for_task(&mut harness, "CSV into a file");
+    assert!(
+        message.starts_with("CSV files: ") && !message.contains('\n'),
+        "{message}"
+    );
+}
+
+#[test]
+fn opening_a_model_directory_replaces_the_knee() {
+    let mut harness = viewer();
+    let dir = tempfile::tempdir().unwrap();
+    let mut model = (*knee()).clone();
+    model.file.name = "opened-knee".into();
+    model.save(&dir.path().join("model")).unwrap();
+    harness
+        .get_by_role_and_label(Role::TextInput, "open")
+        .click();
+    harness.run();
+    harness
+        .get_by_role_and_label(Role::TextInput, "open")
+        .type_text(&dir.path().join("model").display().to_string());
+    harness.run();
+    harness.get_by_label("Open").click();
+    let (_, _) = wait_for_task(&mut harness, "opening the model");
+    harness.state_mut().wait_for_states();
+    harness.run();
+    assert_eq!(
+        harness.state().message.as_deref(),
+        Some("opened opened-knee")
+    );
+    let state = &harness.state().state;
+    assert_eq!(state.model.file.name, "opened-knee");
+    assert_eq!(state.trajectory.states.len(), 121);
+
+    // A path that is not there: one line, the knee stays.
+    harness.state_mut().open_path = dir.path().join("missing").display().to_string();
+    harness.get_by_label("Open").click();
+    let (_, message) = wait_for_task(&mut harness, "opening nothing");
+    assert!(
+        message.starts_with("open: ") && message.contains("does not exist"),
+        "{message}"
+    );
+    assert_eq!(harness.state().state.model.file.name, "opened-knee");
+}
+
+#[test]
+fn importing_a_segmentation_runs_in_the_background() {
+    let mut harness = viewer();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("knee.nrrd");
+    kneesim::imaging::nrrd::write_nrrd(&kneesim::import::embedded_volume().unwrap(), &file)
+        .unwrap();
+    harness.state_mut().open_path = file.display().to_string();
+    harness.get_by_label("Open").click();
+    harness.step();
+    assert!(harness.state().busy(), "the import did not start");
+    let mut seen = Vec::new();
+    let start = Instant::now();
+    let mut frames = 0;
+    while harness.state().busy() {
+        assert!(
+            start.elapsed() < Duration::from_secs(600),
+            "import not done"
+        );
+        let t = Instant::now();
+        harness.step();
+        frames += 1;
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "a frame waited for the import"
+        );
+        if let Some(progress) = harness.state().task_progress() {
+            harness.get_by_role(Role::ProgressIndicator);
+            seen.push((progress.done, progress.total));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    harness.step();
+    let message = harness.state().message.clone().unwrap_or_default();
+    assert!(message.starts_with("opened "), "{message}");
+    seen.dedup();
+    eprintln!("{frames} frames during the import; progress {seen:?}");
+    assert!(frames > 10, "only {frames} frames ran during the import");
+    assert!(seen.len() >= 3, "the progress did not move: {seen:?}");
 }

@@ -120,7 +120,19 @@ pub fn run(
     system: &mut KneeSystem,
     steps: &[ProtocolStep],
     options: &SolverOptions,
+    on_state: impl FnMut(&State),
+) -> Result<(Trajectory, RunStatistics)> {
+    run_until(system, steps, options, on_state, &|| false)
+}
+
+/// [`run`], stopping before the next step once `should_stop()` says so (a superseded solve in
+/// the viewer): the trajectory and statistics then hold the steps solved so far.
+pub fn run_until(
+    system: &mut KneeSystem,
+    steps: &[ProtocolStep],
+    options: &SolverOptions,
     mut on_state: impl FnMut(&State),
+    should_stop: &dyn Fn() -> bool,
 ) -> Result<(Trajectory, RunStatistics)> {
     let setup = Instant::now();
     let initial = system.initialise(options)?;
@@ -144,6 +156,10 @@ pub fn run(
         vec![(0.0, initial.evaluation.free, ExternalLoad::default())];
     let mut states = Vec::with_capacity(steps.len());
     for (i, step) in steps.iter().enumerate() {
+        if should_stop() {
+            stats.steps = i;
+            break;
+        }
         let flexion = step.flexion_deg.to_radians();
         let guess = match history[..] {
             [.., (f0, x0, _), (f1, x1, _)] if (f1 - f0).abs() > 1e-12 => {

@@ -3,6 +3,7 @@
 //! The same [`ViewerApp::ui`] runs in the window (eframe), headless ([`super::headless`]) and
 //! in the tests (egui_kittest).
 
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use eframe::egui;
@@ -10,14 +11,18 @@ use eframe::egui_wgpu::RenderState;
 use egui::{Key, Modifiers};
 use egui_plot::{Legend, Line, Plot, PlotPoints, VLine};
 
+use super::choice::{ProtocolChoice, Scenario};
+use super::exports::{self, ExportInput};
+use super::live::{LiveRequest, LiveSolver, free_coordinates};
 use super::source::{SourceEvent, Worker, dependent_motions, flexion_steps_deg};
 use super::state::{HeatmapQuantity, LIGAMENT_GROUPS, ViewerState};
-use super::view3d::SceneView;
+use super::task::Task;
+use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
 use crate::analysis::Motion;
 use crate::model::KneeModel;
 use crate::protocol::PassiveFlexion;
-use crate::render::{Scene, View};
+use crate::render::{GpuDevice, Scene, View};
 use crate::trajectory::{State, Trajectory};
 
 /// Where the viewer's states come from.
@@ -26,8 +31,9 @@ pub enum StateSource {
     /// Prescribed passive flexion computed on a worker thread, `steps` states from 0° to
     /// `max_flexion_deg` ([`super::source::PrescribedFlexion`]).
     PrescribedFlexion { max_flexion_deg: f64, steps: usize },
-    /// Passive flexion solved to equilibrium on a worker thread, state by state.
-    Solver(PassiveFlexion),
+    /// A protocol solved to equilibrium on a worker thread, state by state; angles between
+    /// its steps are solved live.
+    Solver(ProtocolChoice),
     /// A trajectory already in memory (e.g. read from a simulation output directory).
     Trajectory(Trajectory),
 }
@@ -40,12 +46,17 @@ impl StateSource {
             steps: 121,
         }
     }
+
+    /// Passive flexion with these settings, solved.
+    pub fn passive_flexion(protocol: PassiveFlexion) -> Self {
+        StateSource::Solver(ProtocolChoice::PassiveFlexion(protocol))
+    }
 }
 
 impl Default for StateSource {
     /// One cycle of the paper's passive flexion (0 → 112° → 0 at 1°, §2.3.5), solved.
     fn default() -> Self {
-        StateSource::Solver(PassiveFlexion {
+        StateSource::passive_flexion(PassiveFlexion {
             cycles: 1,
             ..PassiveFlexion::default()
         })
@@ -66,29 +77,52 @@ const PRESET_KEYS: [(Key, View); 6] = [
 const ORBIT_RAD_PER_POINT: f32 = 0.01;
 /// Zoom per scrolled point: distance × (1 + this)^(−points).
 const ZOOM_PER_POINT: f32 = 0.002;
+/// Where exports go unless the user types another directory.
+pub const DEFAULT_EXPORT_DIR: &str = "kneesim-export";
 
-/// The viewer: its state, the 3D view on the GPU, and the worker computing states.
+/// The viewer: its state, the 3D view on the GPU, and the workers computing states.
 pub struct ViewerApp {
     pub state: ViewerState,
     view: Option<SceneView>,
+    render_state: Option<RenderState>,
+    scene: Arc<Scene>,
     worker: Option<Worker>,
     /// The 3D view's last error (a GPU failure), shown in place of the view.
     view_error: Option<String>,
     adapter_name: String,
     /// Flexion to show once every state is in (`--flexion`).
     initial_flexion_deg: Option<f64>,
-    /// Where the 3D view was last drawn, points.
+    /// Where the 3D view was last drawn, points, and its size in pixels.
     scene_rect: Option<egui::Rect>,
-    /// The computed source (re-run when a ligament leaves or rejoins the mechanics); `None`
-    /// for a loaded trajectory.
+    scene_size_px: [u32; 2],
+    /// The computed source (re-run when a ligament leaves or rejoins the mechanics, or the
+    /// scenario changes); `None` for a loaded trajectory.
     computed: Option<StateSource>,
+    /// The model as opened; the solved model is this in the scenario, with the user's
+    /// removals from the mechanics.
+    base_model: Arc<KneeModel>,
+    pub scenario: Scenario,
+    /// Per ligament: the user's "remove from / restore to mechanics", over the scenario.
+    mechanics_overrides: Vec<Option<bool>>,
+    live: Option<LiveSolver>,
+    /// The angle of the last live request, degrees.
+    live_requested: Option<f64>,
+    /// The export directory as typed.
+    pub export_dir: String,
+    pub movie_format: &'static str,
+    export: Option<Task<PathBuf>>,
+    /// What the last export or opening did (or its error), for the status line.
+    pub message: Option<String>,
+    /// The model directory or segmentation to open, as typed.
+    pub open_path: String,
+    opening: Option<Task<KneeModel>>,
     wake: Arc<dyn Fn() + Send + Sync>,
 }
 
 impl ViewerApp {
     /// The viewer of `model` drawing on `render_state`'s device (`None`: panels only, e.g.
-    /// on a machine without any wgpu adapter). `wake` is called whenever a new state
-    /// arrives from a worker thread (pass `egui::Context::request_repaint`).
+    /// on a machine without any wgpu adapter). `wake` is called whenever a worker thread has
+    /// news (pass `egui::Context::request_repaint`).
     pub fn new(
         model: Arc<KneeModel>,
         source: StateSource,
@@ -96,7 +130,7 @@ impl ViewerApp {
         wake: impl Fn() + Send + Sync + 'static,
     ) -> Result<ViewerApp> {
         let wake: Arc<dyn Fn() + Send + Sync> = Arc::new(wake);
-        let scene = Scene::from_model(&model);
+        let scene = Arc::new(Scene::from_model(&model));
         let state = ViewerState::new(model.clone(), &scene)?;
         let view = render_state
             .map(|rs| SceneView::new(rs, &scene))
@@ -107,33 +141,79 @@ impl ViewerApp {
         let mut app = ViewerApp {
             state,
             view,
+            render_state: render_state.cloned(),
+            scene,
             worker: None,
             view_error: None,
             adapter_name,
             initial_flexion_deg: None,
             scene_rect: None,
+            scene_size_px: [1280, 720],
             computed: None,
+            mechanics_overrides: vec![None; model.file.ligaments.len()],
+            base_model: model,
+            scenario: Scenario::Intact,
+            live: None,
+            live_requested: None,
+            export_dir: DEFAULT_EXPORT_DIR.into(),
+            movie_format: "apng",
+            export: None,
+            message: None,
+            open_path: String::new(),
+            opening: None,
             wake,
         };
-        match source {
-            StateSource::Trajectory(trajectory) => {
-                for s in trajectory.states {
-                    app.state.push_state(s);
-                }
-            }
-            computed => {
-                app.computed = Some(computed);
-                app.start_worker();
-            }
-        }
+        app.set_source(source);
         Ok(app)
     }
 
-    /// (Re)compute the states of the current model on a worker thread.
+    /// Show `source`'s states: a loaded trajectory at once, a computed one as it comes.
+    fn set_source(&mut self, source: StateSource) {
+        self.worker = None;
+        self.computed = None;
+        self.state.trajectory.states.clear();
+        self.state.live = None;
+        match source {
+            StateSource::Trajectory(trajectory) => {
+                self.state.computing = false;
+                for s in trajectory.states {
+                    self.state.push_state(s);
+                }
+            }
+            computed => {
+                self.computed = Some(computed);
+                self.start_worker();
+            }
+        }
+    }
+
+    /// The model the protocol runs on: the opened one in the scenario, with the user's
+    /// removals from (and restorations to) the mechanics.
+    fn mechanics_model(&self) -> KneeModel {
+        let mut model = self.scenario.apply(&self.base_model);
+        for (ligament, choice) in model
+            .file
+            .ligaments
+            .iter_mut()
+            .zip(&self.mechanics_overrides)
+        {
+            if let Some(enabled) = choice {
+                ligament.enabled = *enabled;
+            }
+        }
+        model
+    }
+
+    /// (Re)compute the states of the current model on a worker thread; a worker still
+    /// running is cancelled (dropping it stops it before its next step).
     fn start_worker(&mut self) {
         let wake = self.wake.clone();
         let wake = move || wake();
-        let model = self.state.model.clone();
+        let model = Arc::new(self.mechanics_model());
+        self.state.model = model.clone();
+        self.state.live = None;
+        self.live_requested = None;
+        self.live = None;
         let worker = match &self.computed {
             Some(StateSource::PrescribedFlexion {
                 max_flexion_deg,
@@ -143,13 +223,23 @@ impl ViewerApp {
                 flexion_steps_deg(0.0, *max_flexion_deg, *steps),
                 wake,
             ),
-            Some(StateSource::Solver(protocol)) => {
-                Worker::solve_passive_flexion(model, *protocol, wake)
-            }
+            Some(StateSource::Solver(protocol)) => match protocol.steps() {
+                Ok(steps) => {
+                    let live_wake = self.wake.clone();
+                    self.live = Some(LiveSolver::start(model.clone(), move || live_wake()));
+                    Worker::solve_steps(model, steps, wake)
+                }
+                Err(e) => {
+                    self.state.error = Some(e.to_string());
+                    return;
+                }
+            },
             Some(StateSource::Trajectory(_)) | None => return,
         };
+        self.worker = None; // cancels the superseded solve
         self.state.trajectory.states.clear();
         self.state.computing = true;
+        self.state.follow_newest = true;
         self.state.error = None;
         self.worker = Some(worker);
     }
@@ -162,14 +252,33 @@ impl ViewerApp {
                 Some("a loaded simulation is fixed: simulate again without the ligament".into());
             return;
         }
-        let mut model = (*self.state.model).clone();
-        let Some(ligament) = model.file.ligaments.get_mut(index) else {
+        let Some(choice) = self.mechanics_overrides.get_mut(index) else {
             return;
         };
-        ligament.enabled = in_mechanics;
-        self.state.model = Arc::new(model);
+        *choice = Some(in_mechanics);
         self.initial_flexion_deg = Some(self.state.flexion_deg);
         self.start_worker();
+    }
+
+    /// Solve `protocol` on the knee in `scenario` (the user's removals from the mechanics
+    /// kept), cancelling the solve under way; the view returns to the current flexion.
+    pub fn choose(&mut self, protocol: ProtocolChoice, scenario: Scenario) {
+        if self.computed.is_none() {
+            self.state.error = Some("a loaded simulation is fixed".into());
+            return;
+        }
+        self.scenario = scenario;
+        self.computed = Some(StateSource::Solver(protocol));
+        self.initial_flexion_deg = Some(self.state.flexion_deg);
+        self.start_worker();
+    }
+
+    /// The protocol being shown, `None` for a loaded trajectory or prescribed kinematics.
+    pub fn protocol(&self) -> Option<ProtocolChoice> {
+        match &self.computed {
+            Some(StateSource::Solver(p)) => Some(*p),
+            _ => None,
+        }
     }
 
     /// Show `flexion_deg` once every state has arrived (at once for a loaded trajectory).
@@ -182,30 +291,75 @@ impl ViewerApp {
         self
     }
 
-    /// Take in the states the worker has sent.
+    /// Take in the states the worker has sent, and the live solve's answer.
     pub fn poll_source(&mut self) {
-        let Some(worker) = &mut self.worker else {
-            return;
-        };
-        for event in worker.poll() {
-            match event {
-                SourceEvent::State(s) => self.state.push_state(*s),
-                SourceEvent::Finished => {
-                    self.state.computing = false;
-                    if let Some(flexion) = self.initial_flexion_deg.take() {
-                        self.state.set_flexion_deg(flexion);
+        if let Some(worker) = &mut self.worker {
+            for event in worker.poll() {
+                match event {
+                    SourceEvent::State(s) => self.state.push_state(*s),
+                    SourceEvent::Finished => {
+                        self.state.computing = false;
+                        if let Some(flexion) = self.initial_flexion_deg.take() {
+                            self.state.set_flexion_deg(flexion);
+                        }
+                    }
+                    SourceEvent::Failed(e) => {
+                        self.state.computing = false;
+                        self.state.error = Some(e);
                     }
                 }
-                SourceEvent::Failed(e) => {
-                    self.state.computing = false;
-                    self.state.error = Some(e);
-                }
+            }
+            if worker.is_finished() {
+                worker.join();
+                self.worker = None;
             }
         }
-        if worker.is_finished() {
-            worker.join();
-            self.worker = None;
+        if let Some(answer) = self.live.as_ref().and_then(LiveSolver::poll) {
+            self.state.live_solve_ms = Some(answer.solve_ms);
+            match answer.state {
+                Ok(state) if state.converged => {
+                    self.state.live = Some((answer.request.flexion_deg, state));
+                }
+                Ok(state) => {
+                    self.state.error = Some(format!(
+                        "the live solve at {:.1}° did not converge (residual {:.3} N): \
+                         interpolated",
+                        answer.request.flexion_deg, state.residual_force_n
+                    ));
+                }
+                Err(e) => self.state.error = Some(format!("live solve: {e}")),
+            }
         }
+    }
+
+    /// Ask the live solver for the current flexion when it lies between computed states and
+    /// nothing plays (each angle once).
+    fn request_live_solve(&mut self) {
+        let Some(live) = &self.live else {
+            return;
+        };
+        let flexion = self.state.flexion_deg;
+        if self.state.playback.playing
+            || self.live_requested == Some(flexion)
+            || self.state.at_computed_state()
+        {
+            return;
+        }
+        let Some(nearest) = self.state.nearest_state() else {
+            return;
+        };
+        live.request(LiveRequest {
+            flexion_deg: flexion,
+            start: free_coordinates(nearest),
+            load: nearest.load,
+        });
+        self.live_requested = Some(flexion);
+    }
+
+    /// Whether a live solve is asked for and not answered yet.
+    pub fn live_solve_pending(&self) -> bool {
+        self.live_requested
+            .is_some_and(|f| self.state.live.as_ref().is_none_or(|(a, _)| *a != f))
     }
 
     /// Block until the worker has sent everything (tests, screenshots).
@@ -214,6 +368,19 @@ impl ViewerApp {
             self.poll_source();
             std::thread::sleep(std::time::Duration::from_millis(2));
         }
+    }
+
+    /// The progress of the running export or opening.
+    pub fn task_progress(&self) -> Option<super::task::Progress> {
+        self.export
+            .as_ref()
+            .map(Task::progress)
+            .or_else(|| self.opening.as_ref().map(Task::progress))
+    }
+
+    /// Whether an export or an opening is running.
+    pub fn busy(&self) -> bool {
+        self.export.is_some() || self.opening.is_some()
     }
 
     /// Where the 3D view was last drawn (points), `None` before the first frame.
@@ -226,19 +393,55 @@ impl ViewerApp {
         self.view.as_ref().map_or(0, |v| v.draws)
     }
 
+    /// The pixel size the 3D view was last drawn at.
+    pub fn scene_drawn_size_px(&self) -> Option<[u32; 2]> {
+        self.view.as_ref().and_then(SceneView::drawn_size_px)
+    }
+
+    /// Frames the 3D view has drawn at reduced resolution (while interacting).
+    pub fn interactive_draws(&self) -> u64 {
+        self.view.as_ref().map_or(0, |v| v.interactive_draws)
+    }
+
     /// One frame of the whole UI.
     pub fn ui(&mut self, ui: &mut egui::Ui) {
         self.poll_source();
+        self.poll_tasks();
         self.keyboard(ui.ctx());
         let dt_s = ui.input(|i| f64::from(i.stable_dt).min(0.1));
         self.state.advance(dt_s);
-        if self.state.playback.playing || self.state.computing {
+        self.request_live_solve();
+        if self.state.playback.playing || self.state.computing || self.busy() {
             ui.ctx().request_repaint();
         }
         let current = self.state.current();
 
-        egui::Panel::top("controls").show(ui, |ui| self.controls(ui));
+        // With the 3D view on the GPU, the panels' background is one opaque fill under
+        // transparent panels (egui's own rectangles are slow on a CPU rasteriser, view3d).
+        let panel_frame = match &mut self.view {
+            Some(view) => {
+                let fill = ui.visuals().panel_fill;
+                let screen = ui.ctx().viewport_rect();
+                view.fill(&ui.painter().with_clip_rect(screen), screen, fill);
+                Some(egui::Color32::TRANSPARENT)
+            }
+            None => None,
+        };
+        let frame = |ui: &egui::Ui| {
+            let frame = egui::Frame::side_top_panel(ui.style());
+            match panel_frame {
+                Some(fill) => frame.fill(fill),
+                None => frame,
+            }
+        };
+        egui::Panel::top("controls")
+            .frame(frame(ui))
+            .show(ui, |ui| self.controls(ui));
+        egui::Panel::top("files")
+            .frame(frame(ui))
+            .show(ui, |ui| self.files(ui));
         let mechanics_change = egui::Panel::left("ligaments")
+            .frame(frame(ui))
             .resizable(false)
             .show(ui, |ui| {
                 ligament_panel(ui, &mut self.state, current.as_ref())
@@ -248,9 +451,10 @@ impl ViewerApp {
             self.set_in_mechanics(index, in_mechanics);
         }
         egui::Panel::bottom("plots")
+            .frame(frame(ui))
             .resizable(false)
             .exact_size(190.0)
-            .show(ui, |ui| plots(ui, &self.state));
+            .show(ui, |ui| plots(ui, &self.state, panel_frame.is_none()));
         egui::CentralPanel::no_frame().show(ui, |ui| self.scene(ui));
     }
 
@@ -338,7 +542,41 @@ impl ViewerApp {
                     .text("scale max (mm)")
                     .logarithmic(true),
             );
+        });
+        let mut chosen = None;
+        ui.horizontal(|ui| {
+            let protocol = self.protocol();
+            ui.add_enabled_ui(protocol.is_some(), |ui| {
+                let current = protocol.unwrap_or_else(|| ProtocolChoice::all()[0]);
+                let shown = match &self.computed {
+                    Some(StateSource::Solver(p)) => p.label(),
+                    Some(StateSource::PrescribedFlexion { .. }) => "prescribed flexion".into(),
+                    _ => "loaded simulation".into(),
+                };
+                egui::ComboBox::from_label("protocol")
+                    .selected_text(shown)
+                    .show_ui(ui, |ui| {
+                        for p in ProtocolChoice::all() {
+                            let selected = protocol.is_some_and(|c| c.same_kind(&p));
+                            if ui.selectable_label(selected, p.label()).clicked() && !selected {
+                                chosen = Some((p, self.scenario));
+                            }
+                        }
+                    });
+                egui::ComboBox::from_label("scenario")
+                    .selected_text(self.scenario.label())
+                    .show_ui(ui, |ui| {
+                        for s in Scenario::ALL {
+                            if ui.selectable_label(self.scenario == s, s.label()).clicked()
+                                && self.scenario != s
+                            {
+                                chosen = Some((current, s));
+                            }
+                        }
+                    });
+            });
             ui.separator();
+            let state = &self.state;
             let n = state.trajectory.states.len();
             let status = match (&state.error, state.computing) {
                 (Some(e), _) => format!("error: {e}"),
@@ -346,13 +584,199 @@ impl ViewerApp {
                 (None, false) => format!("{n} states"),
             };
             ui.label(status);
+            if let Some(ms) = state.live_solve_ms {
+                ui.label(format!("· live solve {ms:.1} ms"));
+            }
             ui.label(format!("· {}", self.adapter_name));
         });
+        if let Some((protocol, scenario)) = chosen {
+            self.choose(protocol, scenario);
+        }
+    }
+
+    /// Export buttons and the model to open, with the running task's progress.
+    fn files(&mut self, ui: &mut egui::Ui) {
+        let idle = !self.busy();
+        let mut action = None;
+        ui.horizontal(|ui| {
+            let label = ui.label("export to");
+            ui.add(
+                egui::TextEdit::singleline(&mut self.export_dir)
+                    .desired_width(160.0)
+                    .id_salt("export directory"),
+            )
+            .labelled_by(label.id);
+            ui.add_enabled_ui(idle, |ui| {
+                for (label, kind) in [
+                    ("PNG of viewer", ExportKind::WholeUi),
+                    ("PNG of 3D view", ExportKind::View),
+                    ("PNG sequence", ExportKind::Sequence),
+                    ("Movie", ExportKind::Movie),
+                    ("CSV files", ExportKind::Csv),
+                ] {
+                    if ui.button(label).clicked() {
+                        action = Some(kind);
+                    }
+                }
+                egui::ComboBox::from_label("movie")
+                    .selected_text(self.movie_format)
+                    .width(60.0)
+                    .show_ui(ui, |ui| {
+                        for f in exports::movie_formats() {
+                            ui.selectable_value(&mut self.movie_format, f, f);
+                        }
+                    });
+            });
+            ui.separator();
+            let label = ui.label("open");
+            ui.add(
+                egui::TextEdit::singleline(&mut self.open_path)
+                    .desired_width(160.0)
+                    .hint_text("model dir or .nrrd/.nii")
+                    .id_salt("open path"),
+            )
+            .labelled_by(label.id);
+            if ui.add_enabled(idle, egui::Button::new("Open")).clicked() {
+                action = Some(ExportKind::Open);
+            }
+            ui.separator();
+            let task = self
+                .export
+                .as_ref()
+                .map(|t| (t.label.clone(), t.progress()))
+                .or_else(|| {
+                    self.opening
+                        .as_ref()
+                        .map(|t| (t.label.clone(), t.progress()))
+                });
+            if let Some((label, progress)) = task {
+                ui.add(
+                    egui::ProgressBar::new(progress.fraction())
+                        .desired_width(120.0)
+                        .text(format!("{} / {}", progress.done, progress.total)),
+                );
+                ui.label(format!("{label}…"));
+            } else if let Some(message) = &self.message {
+                ui.label(message);
+            }
+        });
+        if let Some(kind) = action {
+            self.start_task(ui.ctx(), kind);
+        }
+    }
+
+    /// Start the export or opening `kind` in the background.
+    pub fn start_task(&mut self, ctx: &egui::Context, kind: ExportKind) {
+        let wake = self.wake.clone();
+        let wake = move || wake();
+        let dir = PathBuf::from(self.export_dir.trim());
+        self.message = None;
+        match kind {
+            ExportKind::Open => {
+                self.opening = Some(super::open::open_model(
+                    PathBuf::from(self.open_path.trim()),
+                    wake,
+                ));
+            }
+            ExportKind::WholeUi => self.export = Some(exports::whole_ui_png(dir, ctx, wake)),
+            ExportKind::View => self.export = Some(exports::view_png(self.export_input(dir), wake)),
+            ExportKind::Sequence => {
+                self.export = Some(exports::sequence(self.export_input(dir), None, wake))
+            }
+            ExportKind::Movie => {
+                let format = self.movie_format;
+                self.export = Some(exports::sequence(
+                    self.export_input(dir),
+                    Some(format),
+                    wake,
+                ))
+            }
+            ExportKind::Csv => self.export = Some(exports::csv(self.export_input(dir), wake)),
+        }
+    }
+
+    fn export_input(&self, dir: PathBuf) -> ExportInput {
+        let view_size_px = self.scene_size_px;
+        let protocol = match &self.computed {
+            Some(StateSource::Solver(p)) => p.label(),
+            Some(StateSource::PrescribedFlexion { .. }) => "prescribed flexion".into(),
+            _ => "loaded simulation".into(),
+        };
+        ExportInput {
+            dir,
+            model: self.state.model.clone(),
+            scene: self.scene.clone(),
+            gpu: self.render_state.as_ref().map(|rs| GpuDevice {
+                device: rs.device.clone(),
+                queue: rs.queue.clone(),
+                adapter: rs.adapter.get_info(),
+            }),
+            trajectory: self.state.trajectory.clone(),
+            frame: self.state.frame_state(),
+            camera: self.state.camera(),
+            view_size_px,
+            preset: self.state.preset,
+            summary: serde_json::json!({
+                "kneesim_version": env!("CARGO_PKG_VERSION"),
+                "model": self.state.model.file.name,
+                "exported_by": "kneesim view",
+                "protocol": { "name": protocol, "scenario": self.scenario.label() },
+            }),
+        }
+    }
+
+    /// Take in the results of finished tasks; an opened model replaces the current one.
+    fn poll_tasks(&mut self) {
+        if let Some(result) = self.export.as_ref().and_then(Task::poll) {
+            let label = self.export.take().map(|t| t.label).unwrap_or_default();
+            self.message = Some(match result {
+                Ok(path) => format!("{label} written to {}", path.display()),
+                Err(e) => format!("{label}: {e}"),
+            });
+        }
+        if let Some(result) = self.opening.as_ref().and_then(Task::poll) {
+            self.opening = None;
+            match result.and_then(|model| self.replace_model(model)) {
+                Ok(()) => {
+                    self.message = Some(format!("opened {}", self.base_model.file.name));
+                }
+                Err(e) => self.message = Some(format!("open: {e}")),
+            }
+        }
+    }
+
+    /// Show `model` instead of the current one, solving the same protocol on it (a loaded
+    /// trajectory, which belongs to the old model, gives way to the default protocol).
+    fn replace_model(&mut self, model: KneeModel) -> Result<()> {
+        let model = Arc::new(model);
+        let scene = Arc::new(Scene::from_model(&model));
+        let mut state = ViewerState::new(model.clone(), &scene)?;
+        state.playback = self.state.playback;
+        state.heatmap = self.state.heatmap;
+        state.heatmap_max_mm = self.state.heatmap_max_mm;
+        let view = self
+            .render_state
+            .as_ref()
+            .map(|rs| SceneView::new(rs, &scene))
+            .transpose()?;
+        self.worker = None;
+        self.live = None;
+        self.state = state;
+        self.view = view;
+        self.scene = scene;
+        self.mechanics_overrides = vec![None; model.file.ligaments.len()];
+        self.base_model = model;
+        let source = self.computed.clone().unwrap_or_default();
+        self.set_source(source);
+        Ok(())
     }
 
     fn scene(&mut self, ui: &mut egui::Ui) {
         let rect = ui.available_rect_before_wrap();
         self.scene_rect = Some(rect);
+        let ppp = ui.ctx().pixels_per_point();
+        self.scene_size_px =
+            [rect.width(), rect.height()].map(|v| (v * ppp).round().max(1.0) as u32);
         let response = ui.allocate_rect(rect, egui::Sense::drag());
         if response.dragged() {
             let d = response.drag_delta();
@@ -366,21 +790,16 @@ impl ViewerApp {
                 self.state.orbit.zoom((1.0 + ZOOM_PER_POINT).powf(-scroll));
             }
         }
-        let ppp = ui.ctx().pixels_per_point();
-        let size_px = [
-            (rect.width() * ppp).round().max(1.0) as u32,
-            (rect.height() * ppp).round().max(1.0) as u32,
-        ];
         let Some(view) = &mut self.view else {
             ui.put(rect, egui::Label::new("no GPU adapter: no 3D view"));
             return;
         };
-        match view.texture(&self.state.frame_state(), &self.state.camera(), size_px) {
-            Ok(texture) => {
-                self.view_error = None;
-                egui::Image::new(egui::load::SizedTexture::new(texture, rect.size()))
-                    .paint_at(ui, rect);
-            }
+        // Dragging (the slider, the view) or playing: a quarter of the pixels (view3d).
+        let interactive = self.state.playback.playing || ui.input(|i| i.pointer.any_down());
+        let scale = if interactive { INTERACTIVE_SCALE } else { 1.0 };
+        let frame = self.state.frame_state();
+        match view.show(ui, rect, &frame, &self.state.camera(), scale) {
+            Ok(()) => self.view_error = None,
             Err(e) => {
                 let message = format!("3D view: {e}");
                 if self.view_error.as_ref() != Some(&message) {
@@ -391,6 +810,17 @@ impl ViewerApp {
             }
         }
     }
+}
+
+/// The background work a button starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ExportKind {
+    WholeUi,
+    View,
+    Sequence,
+    Movie,
+    Csv,
+    Open,
 }
 
 fn view_name(view: View) -> &'static str {
@@ -487,7 +917,7 @@ fn series_color(i: usize) -> egui::Color32 {
 
 /// The five dependent motions (two plots: degrees and millimetres) and the ligament forces
 /// against flexion, the current angle marked.
-fn plots(ui: &mut egui::Ui, state: &ViewerState) {
+fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
     let flexion: Vec<f64> = state
         .trajectory
         .states
@@ -518,6 +948,7 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState) {
             .allow_drag(false)
             .allow_zoom(false)
             .allow_scroll(false)
+            .show_background(background)
     };
     ui.columns(3, |columns| {
         plot("rotations", "°")

@@ -8,10 +8,15 @@
 //! headless ([`headless::screenshot`]) and under egui_kittest in the tests.
 
 pub mod app;
+pub mod choice;
+pub mod exports;
 pub mod headless;
+pub mod live;
+pub mod open;
 pub mod source;
 pub mod state;
-mod view3d;
+pub mod task;
+pub mod view3d;
 pub mod window;
 
 use std::path::{Path, PathBuf};
@@ -19,7 +24,8 @@ use std::sync::Arc;
 
 use image::RgbaImage;
 
-pub use app::{StateSource, ViewerApp};
+pub use app::{ExportKind, StateSource, ViewerApp};
+pub use choice::{ProtocolChoice, Scenario};
 pub use state::{HeatmapQuantity, LIGAMENT_GROUPS, LigamentGroup, ViewerState};
 pub use window::ScreenshotAfter;
 

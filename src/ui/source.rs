@@ -11,6 +11,7 @@
 //! state at a time, so the UI shows each as soon as it exists and never waits.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 
@@ -25,8 +26,8 @@ use crate::anatomy::jcs::{
 use crate::mechanics::contact::{BodyPoses, Compartment, DepthRate, TibiofemoralContact};
 use crate::mechanics::ligament::{LigamentParameters, ligament_state, path_length_mm};
 use crate::model::{Body, KneeModel, Side};
-use crate::protocol::PassiveFlexion;
-use crate::solver::SolverOptions;
+use crate::protocol::{PassiveFlexion, ProtocolStep};
+use crate::solver::{KneeSystem, SolverOptions};
 use crate::trajectory::{
     ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State, Trajectory,
 };
@@ -295,22 +296,44 @@ pub enum SourceEvent {
     Failed(String),
 }
 
-/// A thread computing states and sending them, one at a time, over a channel.
+/// What a [`Worker`]'s job is given: a way to send each state, and whether to stop.
+pub struct WorkerLink<'a> {
+    send: &'a dyn Fn(State) -> bool,
+    cancelled: &'a AtomicBool,
+}
+
+impl WorkerLink<'_> {
+    /// Send a state; false when nobody listens any more or the work was cancelled.
+    pub fn send(&self, state: State) -> bool {
+        (self.send)(state) && !self.stopped()
+    }
+
+    /// Whether the work was cancelled (superseded): stop at the next step.
+    pub fn stopped(&self) -> bool {
+        self.cancelled.load(Ordering::Relaxed)
+    }
+}
+
+/// A thread computing states and sending them, one at a time, over a channel. Dropping it
+/// (or [`Worker::cancel`]) tells the job to stop at its next step.
 pub struct Worker {
     events: Receiver<SourceEvent>,
     thread: Option<JoinHandle<()>>,
     finished: bool,
+    cancelled: Arc<AtomicBool>,
 }
 
 impl Worker {
-    /// Run `job` on its own thread; it sends states through the sender it is given. Its
+    /// Run `job` on its own thread; it sends states through the link it is given. Its
     /// error, or its end, is reported after the states it sent. `wake` is called after every
     /// event (e.g. to repaint the UI).
     pub fn spawn(
-        job: impl FnOnce(&dyn Fn(State) -> bool) -> Result<()> + Send + 'static,
+        job: impl FnOnce(&WorkerLink) -> Result<()> + Send + 'static,
         wake: impl Fn() + Send + 'static,
     ) -> Worker {
         let (sender, events) = channel();
+        let cancelled = Arc::new(AtomicBool::new(false));
+        let flag = cancelled.clone();
         let thread = std::thread::Builder::new()
             .name("kneesim states".into())
             .spawn(move || {
@@ -319,7 +342,11 @@ impl Worker {
                     wake();
                     delivered
                 };
-                let result = job(&|state| send(SourceEvent::State(Box::new(state)), &sender));
+                let link = WorkerLink {
+                    send: &|state| send(SourceEvent::State(Box::new(state)), &sender),
+                    cancelled: &flag,
+                };
+                let result = job(&link);
                 send(
                     match result {
                         Ok(()) => SourceEvent::Finished,
@@ -339,12 +366,14 @@ impl Worker {
                 events: failed,
                 thread: None,
                 finished: false,
+                cancelled,
             };
         }
         Worker {
             events,
             thread,
             finished: false,
+            cancelled,
         }
     }
 
@@ -355,11 +384,11 @@ impl Worker {
         wake: impl Fn() + Send + 'static,
     ) -> Worker {
         Worker::spawn(
-            move |send| {
+            move |link| {
                 let mut source = PrescribedFlexion::new(&model)?;
                 for (step, &angle) in flexion_deg.iter().enumerate() {
-                    if !send(source.state(step, angle)?) {
-                        break; // nobody listens any more
+                    if !link.send(source.state(step, angle)?) {
+                        break; // nobody listens any more, or cancelled
                     }
                 }
                 Ok(())
@@ -368,28 +397,44 @@ impl Worker {
         )
     }
 
-    /// Passive flexion of `model` solved to equilibrium ([`crate::protocol::passive_flexion`]),
-    /// each state sent as soon as it is solved. The solve runs to its end even when nobody
-    /// listens any more (the solver has no cancel).
-    pub fn solve_passive_flexion(
+    /// The steps of `protocol` solved to equilibrium on `model` in order
+    /// ([`crate::protocol::run_until`]), each state sent as soon as it is solved; a cancel
+    /// stops the solve before its next step.
+    pub fn solve_steps(
         model: Arc<KneeModel>,
-        protocol: PassiveFlexion,
+        steps: Vec<ProtocolStep>,
         wake: impl Fn() + Send + 'static,
     ) -> Worker {
         Worker::spawn(
-            move |send| {
-                crate::protocol::passive_flexion(
-                    &model,
-                    &protocol,
+            move |link| {
+                let mut system = KneeSystem::new(&model)?;
+                crate::protocol::run_until(
+                    &mut system,
+                    &steps,
                     &SolverOptions::default(),
                     |state| {
-                        send(state.clone());
+                        link.send(state.clone());
                     },
+                    &|| link.stopped(),
                 )
                 .map(|_| ())
             },
             wake,
         )
+    }
+
+    /// Passive flexion of `model` solved to equilibrium ([`Worker::solve_steps`]).
+    pub fn solve_passive_flexion(
+        model: Arc<KneeModel>,
+        protocol: PassiveFlexion,
+        wake: impl Fn() + Send + 'static,
+    ) -> Result<Worker> {
+        Ok(Worker::solve_steps(model, protocol.steps()?, wake))
+    }
+
+    /// Tell the job to stop at its next step (its end is still reported).
+    pub fn cancel(&self) {
+        self.cancelled.store(true, Ordering::Relaxed);
     }
 
     /// The events that have arrived, without waiting.
@@ -421,6 +466,13 @@ impl Worker {
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
+    }
+}
+
+impl Drop for Worker {
+    /// A worker nobody holds is superseded: stop it (the thread ends after its current step).
+    fn drop(&mut self) {
+        self.cancel();
     }
 }
 

@@ -95,6 +95,16 @@ pub struct ViewerState {
     pub error: Option<String>,
     /// Whether states are still arriving.
     pub computing: bool,
+    /// While states arrive, the view follows the newest until the user moves the flexion.
+    pub follow_newest: bool,
+    /// The live solve at an angle between computed states: (the angle asked, degrees, the
+    /// solver's state there). Shown instead of the interpolation while the flexion is that
+    /// angle.
+    pub live: Option<(f64, State)>,
+    /// Wall time of the last live solve, ms.
+    pub live_solve_ms: Option<f64>,
+    /// The camera preset last picked (the view of exported sequences).
+    pub preset: View,
     frames: ModelFrames,
     bounds: Bounds,
     lateral: [f32; 3],
@@ -134,6 +144,10 @@ impl ViewerState {
             heatmap_max_mm: 2.0,
             error: None,
             computing: false,
+            follow_newest: true,
+            live: None,
+            live_solve_ms: None,
+            preset: View::Anterior,
             frames: ModelFrames::of(&model)?,
             bounds,
             lateral: scene.lateral,
@@ -145,9 +159,9 @@ impl ViewerState {
     }
 
     /// Append a state that has arrived from the source; the view follows the newest state
-    /// while states are arriving and nothing plays.
+    /// while states are arriving, nothing plays and the user has not moved the flexion.
     pub fn push_state(&mut self, state: State) {
-        let follow = self.computing && !self.playback.playing;
+        let follow = self.computing && self.follow_newest && !self.playback.playing;
         let flexion = state.flexion_deg();
         self.trajectory.states.push(state);
         if follow || self.trajectory.states.len() == 1 {
@@ -160,8 +174,10 @@ impl ViewerState {
         flexion_range_deg(&self.trajectory).unwrap_or((0.0, 0.0))
     }
 
-    /// Move to `flexion_deg`, clamped to the trajectory's range.
+    /// Move to `flexion_deg`, clamped to the trajectory's range; the view stops following
+    /// the newest state.
     pub fn set_flexion_deg(&mut self, flexion_deg: f64) {
+        self.follow_newest = false;
         let (lo, hi) = self.flexion_range_deg();
         self.flexion_deg = flexion_deg.clamp(lo, hi);
     }
@@ -191,6 +207,7 @@ impl ViewerState {
 
     /// Start or stop playback; starting at the end of a non-looping run starts over.
     pub fn toggle_play(&mut self) {
+        self.follow_newest = false;
         self.playback.playing = !self.playback.playing;
         let (lo, hi) = self.flexion_range_deg();
         if self.playback.playing && self.flexion_deg >= hi {
@@ -198,9 +215,30 @@ impl ViewerState {
         }
     }
 
-    /// The knee at the current flexion, `None` before the first state.
+    /// The knee at the current flexion: the live solve when it is at this angle, else the
+    /// computed states interpolated; `None` before the first state.
     pub fn current(&self) -> Option<State> {
-        state_at_flexion(&self.trajectory, self.flexion_deg)
+        match &self.live {
+            Some((angle, state)) if *angle == self.flexion_deg => Some(state.clone()),
+            _ => state_at_flexion(&self.trajectory, self.flexion_deg),
+        }
+    }
+
+    /// Whether the flexion is at a computed state's angle (within 10⁻⁹°): no live solve needed.
+    pub fn at_computed_state(&self) -> bool {
+        self.trajectory
+            .states
+            .iter()
+            .any(|s| (s.flexion_deg() - self.flexion_deg).abs() < 1e-9)
+    }
+
+    /// The computed state nearest the current flexion (the live solve's warm start).
+    pub fn nearest_state(&self) -> Option<&State> {
+        self.trajectory.states.iter().min_by(|a, b| {
+            (a.flexion_deg() - self.flexion_deg)
+                .abs()
+                .total_cmp(&(b.flexion_deg() - self.flexion_deg).abs())
+        })
     }
 
     /// Index of the ligament called `name`.
@@ -247,6 +285,7 @@ impl ViewerState {
 
     /// Turn the orbit camera to the preset `view` (its direction and distance).
     pub fn set_view(&mut self, view: View) {
+        self.preset = view;
         let preset = Camera::preset(view, &self.bounds, self.lateral);
         let d = Vector3::from(preset.eye) - Vector3::from(preset.target);
         let distance = d.norm();

@@ -12,7 +12,7 @@ use crate::render::AdapterChoice;
 use crate::{Error, Result};
 
 /// Initial window size, points.
-pub const WINDOW_SIZE: [f32; 2] = [1280.0, 800.0];
+pub const WINDOW_SIZE: [f32; 2] = [1280.0, 720.0];
 
 /// Whether a window can be opened: an X11 or Wayland display is named in the environment.
 pub fn display_available() -> bool {
@@ -71,7 +71,7 @@ impl eframe::App for WindowApp {
 }
 
 /// Save a screenshot as PNG, atomically.
-fn save_color_image(image: &egui::ColorImage, file: &Path) -> Result<()> {
+pub(crate) fn save_color_image(image: &egui::ColorImage, file: &Path) -> Result<()> {
     let [w, h] = image.size;
     let rgba = image::RgbaImage::from_raw(w as u32, h as u32, image.as_raw().to_vec())
         .ok_or_else(|| Error::file(file, "screenshot has the wrong size"))?;

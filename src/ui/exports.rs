@@ -1,0 +1,184 @@
+//! The viewer's export buttons, each a background [`Task`] writing into a directory the user
+//! typed: a PNG of the whole UI or of the 3D view, the PNG sequence and a movie
+//! ([`crate::export`]), the CSV files ([`Trajectory::write_dir`]). Every file is written
+//! atomically (a temporary sibling renamed into place), so a failure leaves nothing
+//! half-written.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use eframe::egui;
+
+use super::task::Task;
+use crate::export::frames::SequenceTarget;
+use crate::export::render::{RenderSettings, render_trajectory};
+use crate::model::KneeModel;
+use crate::render::{Camera, FrameState, GpuDevice, RenderOptions, Renderer, Scene, View};
+use crate::trajectory::Trajectory;
+use crate::{Error, Result};
+
+/// File of the whole-UI PNG in the export directory.
+pub const UI_PNG: &str = "viewer.png";
+/// File of the 3D view's PNG.
+pub const VIEW_PNG: &str = "view3d.png";
+/// Directory of the PNG sequence.
+pub const FRAMES_DIR: &str = "frames";
+/// Stem of the movie (`knee.apng`, `knee.gif`, `knee.mp4`).
+pub const MOVIE_STEM: &str = "knee";
+/// Directory of the CSV files (a `kneesim simulate` output directory).
+pub const CSV_DIR: &str = "simulation";
+/// Size of exported sequence frames, px (`kneesim render`'s default).
+pub const SEQUENCE_SIZE_PX: [u32; 2] = [1280, 720];
+/// Samples per pixel of exported images: smooth edges (the interactive view uses 1).
+pub const EXPORT_MSAA: u32 = 4;
+/// Movie frame rate.
+pub const MOVIE_FPS: u32 = 24;
+/// How long the whole-UI PNG waits for the integration's screenshot.
+const SCREENSHOT_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// The movie formats offered (MP4 only with ffmpeg on `PATH`, see [`crate::export::movie`]).
+pub fn movie_formats() -> Vec<&'static str> {
+    let mut formats = vec!["apng", "gif"];
+    if crate::export::movie::ffmpeg().is_some() {
+        formats.push("mp4");
+    }
+    formats
+}
+
+/// Everything an export needs, taken from the viewer when the button is clicked.
+#[derive(Clone)]
+pub struct ExportInput {
+    pub dir: PathBuf,
+    pub model: Arc<KneeModel>,
+    pub scene: Arc<Scene>,
+    pub gpu: Option<GpuDevice>,
+    pub trajectory: Trajectory,
+    /// What the 3D view shows now, seen by `camera`, `view_size_px` large.
+    pub frame: FrameState,
+    pub camera: Camera,
+    pub view_size_px: [u32; 2],
+    /// The camera preset last picked: the sequence's view.
+    pub preset: View,
+    /// What goes into the CSV directory's `summary.json`.
+    pub summary: serde_json::Value,
+}
+
+impl ExportInput {
+    fn gpu(&self) -> Result<&GpuDevice> {
+        self.gpu
+            .as_ref()
+            .ok_or_else(|| Error::invalid("no GPU adapter: nothing can be rendered"))
+    }
+
+    fn states(&self) -> Result<&Trajectory> {
+        if self.trajectory.states.is_empty() {
+            return Err(Error::invalid("no states to export yet"));
+        }
+        Ok(&self.trajectory)
+    }
+}
+
+/// Create the export directory (and its parents) if needed.
+fn ensure_dir(dir: &Path) -> Result<()> {
+    if dir.as_os_str().is_empty() {
+        return Err(Error::invalid("type an export directory first"));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// The whole UI as it is on screen: the integration's screenshot of the next frame (eframe
+/// in a window, egui_kittest in the tests), encoded on the task's thread.
+pub fn whole_ui_png(
+    dir: PathBuf,
+    ctx: &egui::Context,
+    wake: impl Fn() + Send + Sync + 'static,
+) -> Task<PathBuf> {
+    let (sender, screenshot) = std::sync::mpsc::channel::<Arc<egui::ColorImage>>();
+    ctx.request_screenshot(move |image| {
+        let _ = sender.send(image);
+    });
+    Task::spawn("PNG of the viewer", wake, move |progress| {
+        ensure_dir(&dir)?;
+        progress(0, 1);
+        let file = dir.join(UI_PNG);
+        let image = screenshot
+            .recv_timeout(SCREENSHOT_TIMEOUT)
+            .map_err(|_| Error::file(&file, "no screenshot came from the window"))?;
+        super::window::save_color_image(&image, &file)?;
+        progress(1, 1);
+        Ok(file)
+    })
+}
+
+/// The 3D view as it is now (camera, hidden ligaments, heatmap), at its size on screen,
+/// drawn again with MSAA on a renderer of its own.
+pub fn view_png(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> Task<PathBuf> {
+    Task::spawn("PNG of the 3D view", wake, move |progress| {
+        ensure_dir(&input.dir)?;
+        progress(0, 1);
+        let options = RenderOptions {
+            msaa_samples: EXPORT_MSAA,
+        };
+        let mut renderer = Renderer::with_options(input.gpu()?, &input.scene, &options)?;
+        let [width, height] = input.view_size_px;
+        let image = renderer.render(&input.frame, &input.camera, width, height)?;
+        let file = input.dir.join(VIEW_PNG);
+        super::save_png(&image, &file)?;
+        progress(1, 1);
+        Ok(file)
+    })
+}
+
+/// Every state as a PNG sequence `DIR/frames/frame_00000.png`, … with captions and legends,
+/// from the last camera preset, and with `movie` (an extension) also `DIR/knee.EXT`
+/// ([`render_trajectory`], as `kneesim render` does).
+pub fn sequence(
+    input: ExportInput,
+    movie: Option<&'static str>,
+    wake: impl Fn() + Send + Sync + 'static,
+) -> Task<PathBuf> {
+    let label = match movie {
+        Some(ext) => format!("{ext} movie"),
+        None => "PNG sequence".to_string(),
+    };
+    Task::spawn(label, wake, move |progress| {
+        ensure_dir(&input.dir)?;
+        let trajectory = input.states()?;
+        let settings = RenderSettings {
+            view: input.preset,
+            width: SEQUENCE_SIZE_PX[0],
+            height: SEQUENCE_SIZE_PX[1],
+            msaa_samples: EXPORT_MSAA,
+            overlay: true,
+            ligaments: true,
+        };
+        let target = SequenceTarget {
+            frames_dir: input.dir.join(FRAMES_DIR),
+            movie: movie.map(|ext| input.dir.join(format!("{MOVIE_STEM}.{ext}"))),
+            fps: MOVIE_FPS,
+        };
+        let report = render_trajectory(
+            input.gpu()?,
+            &input.model,
+            trajectory,
+            &settings,
+            &target,
+            progress,
+        )?;
+        Ok(report.movie.unwrap_or(report.frames_dir))
+    })
+}
+
+/// The states as a simulation output directory `DIR/simulation` (kinematics.csv,
+/// frames.csv, ligaments.csv, contact.csv, loads.csv, summary.json).
+pub fn csv(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> Task<PathBuf> {
+    Task::spawn("CSV files", wake, move |progress| {
+        ensure_dir(&input.dir)?;
+        progress(0, 1);
+        let dir = input.dir.join(CSV_DIR);
+        input.states()?.write_dir(&dir, &input.summary)?;
+        progress(1, 1);
+        Ok(dir)
+    })
+}
