@@ -67,8 +67,19 @@ enum Command {
         output: Option<PathBuf>,
     },
     /// Solve a protocol's quasi-static equilibria and write kinematics.csv, frames.csv,
-    /// ligaments.csv, contact.csv, loads.csv and summary.json.
+    /// ligaments.csv, contact.csv, loads.csv and summary.json (and laxity.csv for laxity
+    /// tests); with --scenario, one subdirectory per model and compare.csv.
     Simulate(SimulateArgs),
+    /// Set the laxity tests of simulation output directories side by side: compare.csv (the
+    /// change from the first directory) and an overlay of the force–displacement curves.
+    Compare {
+        /// Simulation output directories with laxity tests; the first is the baseline.
+        #[arg(required = true)]
+        outs: Vec<PathBuf>,
+        /// Directory for compare.csv and compare_laxity.{png,svg}.
+        #[arg(short, long, default_value = "kneesim-compare")]
+        output: PathBuf,
+    },
     /// Check mesh files (STL, OBJ, PLY): closed, manifold, outward-oriented.
     CheckMesh {
         #[arg(required = true)]
@@ -105,9 +116,19 @@ struct SimulateArgs {
     /// Model directory (default: import the embedded knee in memory).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// What to simulate.
-    #[arg(long, value_enum, default_value_t = ProtocolArg::PassiveFlexion)]
+    /// What to simulate: passive-flexion, drawer (±134 N at 30° and 90°), varus-valgus
+    /// (±10 N·m at 0° and 30°), rotation (±5 N·m at 30° and 90°), laxity (all three), or a
+    /// protocol file FILE.toml (see docs/protocols.md).
+    #[arg(long, default_value = "passive-flexion", value_parser = parse_protocol)]
     protocol: ProtocolArg,
+    /// Laxity tests: load steps from zero to the peak (each test ramps up, back, to the
+    /// opposite peak and back).
+    #[arg(long, default_value_t = kneesim::protocol::laxity::DEFAULT_STEPS_PER_RAMP)]
+    load_steps: u32,
+    /// A scenario file (TOML, docs/protocols.md); several run side by side with the intact
+    /// knee, each into its own subdirectory of the output.
+    #[arg(long = "scenario", value_name = "FILE")]
+    scenarios: Vec<PathBuf>,
     /// Passive flexion: cycles from full extension to the maximum and back (paper §2.3.5).
     #[arg(long, default_value_t = 4)]
     cycles: u32,
@@ -122,10 +143,30 @@ struct SimulateArgs {
     output: PathBuf,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone)]
 enum ProtocolArg {
-    /// Four cycles 0 → 112° → 0 at 1° (paper §2.3.5).
+    /// Cycles 0 → maximum → 0 (paper §2.3.5).
     PassiveFlexion,
+    Clinical(kneesim::protocol::laxity::ClinicalProtocol),
+    File(PathBuf),
+}
+
+fn parse_protocol(s: &str) -> std::result::Result<ProtocolArg, String> {
+    use kneesim::protocol::laxity::ClinicalProtocol as C;
+    Ok(match s {
+        "passive-flexion" => ProtocolArg::PassiveFlexion,
+        "drawer" => ProtocolArg::Clinical(C::Drawer),
+        "varus-valgus" => ProtocolArg::Clinical(C::VarusValgus),
+        "rotation" => ProtocolArg::Clinical(C::Rotation),
+        "laxity" => ProtocolArg::Clinical(C::Laxity),
+        file if file.ends_with(".toml") => ProtocolArg::File(PathBuf::from(file)),
+        other => {
+            return Err(format!(
+                "'{other}' is not passive-flexion, drawer, varus-valgus, rotation, laxity or a \
+                 .toml protocol file"
+            ));
+        }
+    })
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -150,6 +191,7 @@ fn main() -> ExitCode {
         }) => validate(&reference, &simulated, &ranges, output.as_deref()),
         Some(Command::Plot { out, output }) => plot(&out, output.as_deref()),
         Some(Command::Simulate(args)) => simulate(&args).map(|_| ()),
+        Some(Command::Compare { outs, output }) => compare(&outs, &output),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
     };
     match result {
@@ -178,6 +220,8 @@ fn main_job() -> Result<()> {
     simulate(&SimulateArgs {
         model: Some(model_dir),
         protocol: ProtocolArg::PassiveFlexion,
+        load_steps: kneesim::protocol::laxity::DEFAULT_STEPS_PER_RAMP,
+        scenarios: Vec::new(),
         cycles: 4,
         max_flexion: 112.0,
         step: 1.0,
@@ -188,12 +232,61 @@ fn main_job() -> Result<()> {
 }
 
 fn simulate(args: &SimulateArgs) -> Result<kneesim::protocol::Simulation> {
-    let protocol = match args.protocol {
-        ProtocolArg::PassiveFlexion => kneesim::protocol::PassiveFlexion {
-            cycles: args.cycles,
-            max_flexion_deg: args.max_flexion,
-            step_deg: args.step,
-        },
+    use kneesim::protocol::laxity::{LaxityProtocol, ProtocolFile};
+    use kneesim::protocol::scenario::{self, Scenario, StudyProtocol};
+    let protocol = match &args.protocol {
+        ProtocolArg::PassiveFlexion => {
+            StudyProtocol::PassiveFlexion(kneesim::protocol::PassiveFlexion {
+                cycles: args.cycles,
+                max_flexion_deg: args.max_flexion,
+                step_deg: args.step,
+            })
+        }
+        ProtocolArg::Clinical(c) => {
+            StudyProtocol::Laxity(LaxityProtocol::clinical(*c, args.load_steps)?)
+        }
+        ProtocolArg::File(path) => {
+            StudyProtocol::Laxity(LaxityProtocol::from_file(ProtocolFile::read(path)?))
+        }
+    };
+    if !matches!(args.protocol, ProtocolArg::PassiveFlexion) || !args.scenarios.is_empty() {
+        // Arguments and files first: a typo should not wait for the import.
+        protocol.step_count(Side::Right)?;
+        let scenarios = args
+            .scenarios
+            .iter()
+            .map(|p| Scenario::read(p))
+            .collect::<Result<Vec<_>>>()?;
+        let model = load_model(args.model.as_deref())?;
+        let models = scenario::study_models(&model, &scenarios)?;
+        for m in &models {
+            for note in &m.notes {
+                println!("{}: {note}", m.name);
+            }
+        }
+        let steps = protocol.step_count(model.file.side)? * models.len();
+        let bar = progress_bar(steps as u64, "solving");
+        let options = kneesim::solver::SolverOptions::default();
+        let runs =
+            scenario::run_study(&models, &protocol, &options, |_, _| bar.inc(1)).map_err(|e| {
+                match &args.model {
+                    Some(dir) => e.in_file(dir),
+                    None => e,
+                }
+            })?;
+        bar.finish_and_clear();
+        if scenarios.is_empty() {
+            runs[0].write_dir(&args.output)?;
+            print!("{}", runs[0].report());
+        } else {
+            scenario::write_study(&args.output, &models, &runs)?;
+            print!("{}", scenario::study_report(&models, &runs));
+        }
+        println!("written to {}", args.output.display());
+        return Ok(runs[0].simulation().clone());
+    }
+    let StudyProtocol::PassiveFlexion(protocol) = protocol else {
+        unreachable!("laxity protocols and scenarios return above");
     };
     // Arguments first: a typo should not wait for the import.
     let steps = protocol.steps()?.len();
@@ -213,6 +306,15 @@ fn simulate(args: &SimulateArgs) -> Result<kneesim::protocol::Simulation> {
     print!("{}", simulation.report());
     println!("written to {}", args.output.display());
     Ok(simulation)
+}
+
+fn compare(outs: &[PathBuf], output: &Path) -> Result<()> {
+    let (table, written) = kneesim::analysis::compare::compare_dirs(outs, output)?;
+    print!("{table}");
+    for path in written {
+        println!("{}", path.display());
+    }
+    Ok(())
 }
 
 fn run_import(args: &ImportArgs) -> Result<ImportReport> {

@@ -3,8 +3,9 @@
 //!
 //! [`kinematics_csv`] reads kinematics tables, [`validate`] pairs reference samples with the
 //! simulation and builds the table, [`regression`] holds the statistics, [`plots`] draws the
-//! paper's Figures 6–8.
+//! paper's Figures 6–8, [`compare`] sets laxity tests of several runs side by side.
 
+pub mod compare;
 pub mod kinematics_csv;
 pub mod plots;
 pub mod regression;

@@ -1,5 +1,9 @@
 //! Protocols: sequences of commanded flexion angles and loads, solved one after the other
-//! with warm starts (continuation), producing a [`Trajectory`].
+//! with warm starts (continuation), producing a [`Trajectory`]. [`laxity`] holds the clinical
+//! laxity tests and protocol files, [`scenario`] the surgical scenarios.
+
+pub mod laxity;
+pub mod scenario;
 
 use crate::analysis::kinematics_csv::Phase;
 use crate::model::KneeModel;

@@ -1,0 +1,58 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use kneesim::mesh::TriMesh;
+use kneesim::model::{FrameEntry, KneeModel, Side};
+use nalgebra::{Point3, Vector3};
+
+/// The model carried by a point map (and its linear part for directions); `mirror` reverses
+/// the triangles (so the meshes stay outward), flips the side and keeps the frames
+/// right-handed with X to the subject's right: X' = −M X, Y' = M Y, Z' = M Z.
+pub fn transform_model(
+    model: &KneeModel,
+    point: &dyn Fn(&Point3<f64>) -> Point3<f64>,
+    vector: &dyn Fn(&Vector3<f64>) -> Vector3<f64>,
+    mirror: bool,
+) -> KneeModel {
+    let mut m = model.clone();
+    for mesh in m.meshes.values_mut() {
+        let triangles = if mirror {
+            mesh.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect()
+        } else {
+            mesh.triangles.clone()
+        };
+        *mesh = TriMesh::new(mesh.vertices.iter().map(point).collect(), triangles);
+    }
+    let p3 = |a: &[f64; 3]| -> [f64; 3] { point(&Point3::from(*a)).coords.into() };
+    let v3 = |a: &[f64; 3]| -> [f64; 3] { vector(&Vector3::from(*a)).into() };
+    for l in &mut m.file.ligaments {
+        for a in &mut l.path {
+            a.position_mm = p3(&a.position_mm);
+        }
+    }
+    for lm in m.file.landmarks.values_mut() {
+        lm.position_mm = p3(&lm.position_mm);
+    }
+    for f in m.file.frames.values_mut() {
+        let x = v3(&f.x_axis);
+        *f = FrameEntry {
+            origin_mm: p3(&f.origin_mm),
+            x_axis: if mirror { [-x[0], -x[1], -x[2]] } else { x },
+            y_axis: v3(&f.y_axis),
+            z_axis: v3(&f.z_axis),
+        };
+    }
+    if mirror {
+        m.file.side = match m.file.side {
+            Side::Right => Side::Left,
+            Side::Left => Side::Right,
+        };
+    }
+    m
+}
+
+/// The model mirrored in the scanner's x (a left copy of a right knee, or back).
+pub fn mirrored(model: &KneeModel) -> KneeModel {
+    let mirror = |p: &Point3<f64>| Point3::new(-p.x, p.y, p.z);
+    transform_model(model, &mirror, &|v| Vector3::new(-v.x, v.y, v.z), true)
+}
