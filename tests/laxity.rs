@@ -55,9 +55,9 @@ fn position_at(curve: &laxity::LaxityCurve, sign: f64, load: f64) -> Option<f64>
     ramp.windows(2).find_map(|w| {
         let (a, b) = (w[0], w[1]);
         let t = (load - a.load) / (b.load - a.load);
-        (0.0..=1.0)
-            .contains(&t)
-            .then(|| curve.reference_value + a.displacement + t * (b.displacement - a.displacement))
+        (0.0..=1.0).contains(&t).then_some(
+            curve.reference_value + a.displacement + t * (b.displacement - a.displacement),
+        )
     })
 }
 
@@ -72,12 +72,7 @@ fn intact() -> &'static LaxitySimulation {
     SIM.get_or_init(|| run(model(), ClinicalProtocol::Laxity))
 }
 
-fn result<'a>(
-    sim: &'a LaxitySimulation,
-    test: &str,
-    flexion_deg: f64,
-    direction: &str,
-) -> LaxityResult {
+fn result(sim: &LaxitySimulation, test: &str, flexion_deg: f64, direction: &str) -> LaxityResult {
     sim.curves
         .iter()
         .flat_map(|c| c.results())
