@@ -289,6 +289,9 @@ pub fn overlay_figure(runs: &[LaxityRun]) -> FigureSpec {
             &format!("change of {}", axis.coordinate()),
             layers,
         );
+        // Room above the curves for the legend, which is drawn in the upper right corner.
+        let (lo, hi) = panel.y_range;
+        panel.y_range.1 = hi + 0.25 * (hi - lo);
         panel.legend = legend;
         panels.push(panel);
     }
