@@ -12,6 +12,7 @@ pub mod analysis;
 pub mod anatomy;
 pub mod binary;
 pub mod error;
+pub mod export;
 pub mod imaging;
 pub mod import;
 pub mod mechanics;
@@ -25,5 +26,7 @@ pub mod solver;
 pub mod structures;
 pub mod table;
 pub mod trajectory;
+#[cfg(feature = "gui")]
+pub mod ui;
 
 pub use error::{Error, Result};

@@ -57,6 +57,10 @@ enum Command {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// The interactive viewer: ligament toggles with force and strain, flexion scrub and
+    /// playback, camera presets, heatmap, plots. Needs a display, except with --screenshot.
+    #[cfg(feature = "gui")]
+    View(ViewArgs),
     /// Draw Figures 6 (dependent motions) and 8 (ligament forces) of a simulation output
     /// directory as PNG and SVG.
     Plot {
@@ -85,6 +89,10 @@ enum Command {
         #[arg(required = true)]
         files: Vec<PathBuf>,
     },
+    /// Render the knee through a flexion sweep or a simulation: a PNG sequence
+    /// FRAMES/frame_00000.png, … with angle, step and colour legends, and optionally a movie.
+    #[cfg(feature = "gui")]
+    Render(kneesim::export::command::RenderArgs),
 }
 
 #[derive(clap::Args)]
@@ -109,6 +117,32 @@ struct ImportArgs {
     /// `Lepi = [x, y, z]`, `aACL.femur = [x, y, z]`, … (see `docs/model-format.md`).
     #[arg(long, value_name = "FILE")]
     landmarks: Option<PathBuf>,
+}
+
+#[cfg(feature = "gui")]
+#[derive(clap::Args)]
+struct ViewArgs {
+    /// Model directory (default: import the embedded knee in memory).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// A `kneesim simulate` output directory to show (default: prescribed passive flexion
+    /// 0–120° computed on the model).
+    #[arg(long, value_name = "OUT")]
+    simulated: Option<PathBuf>,
+    /// Render the whole viewer headless (no display needed) into this PNG and exit.
+    #[arg(long, value_name = "FILE")]
+    screenshot: Option<PathBuf>,
+    /// Open the window, save what is on screen after N frames into FILE (PNG), and exit.
+    #[arg(long, num_args = 2, value_names = ["N", "FILE"], conflicts_with = "screenshot")]
+    screenshot_after: Option<Vec<String>>,
+    /// Flexion to show, degrees.
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+    flexion: Option<f64>,
+    /// Size of the --screenshot image, pixels.
+    #[arg(long, default_value_t = 1280)]
+    width: u32,
+    #[arg(long, default_value_t = 800)]
+    height: u32,
 }
 
 #[derive(clap::Args)]
@@ -189,10 +223,14 @@ fn main() -> ExitCode {
             ranges,
             output,
         }) => validate(&reference, &simulated, &ranges, output.as_deref()),
+        #[cfg(feature = "gui")]
+        Some(Command::View(args)) => view(&args),
         Some(Command::Plot { out, output }) => plot(&out, output.as_deref()),
         Some(Command::Simulate(args)) => simulate(&args).map(|_| ()),
         Some(Command::Compare { outs, output }) => compare(&outs, &output),
         Some(Command::CheckMesh { files }) => check_meshes(&files),
+        #[cfg(feature = "gui")]
+        Some(Command::Render(args)) => render(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -217,8 +255,8 @@ fn main_job() -> Result<()> {
     };
     run_import(&args)?;
     println!();
-    simulate(&SimulateArgs {
-        model: Some(model_dir),
+    let simulation = simulate(&SimulateArgs {
+        model: Some(model_dir.clone()),
         protocol: ProtocolArg::PassiveFlexion,
         load_steps: kneesim::protocol::laxity::DEFAULT_STEPS_PER_RAMP,
         scenarios: Vec::new(),
@@ -228,6 +266,62 @@ fn main_job() -> Result<()> {
         output: root.join("passive-flexion"),
     })?;
     plot(&root.join("passive-flexion"), None)?;
+    #[cfg(feature = "gui")]
+    main_job_frames(&model_dir, &simulation, &root.join("passive-flexion"))?;
+    #[cfg(not(feature = "gui"))]
+    let _ = simulation;
+    Ok(())
+}
+
+/// Short lateral and anterior PNG sequences of the first flexion (every 8°); without a GPU
+/// adapter, a warning instead (the rest of the main job has been written).
+#[cfg(feature = "gui")]
+fn main_job_frames(
+    model_dir: &Path,
+    simulation: &kneesim::protocol::Simulation,
+    out: &Path,
+) -> Result<()> {
+    use kneesim::export::frames::SequenceTarget;
+    use kneesim::export::render::{RenderSettings, render_trajectory};
+    use kneesim::render::camera::View;
+    let gpu = match kneesim::render::device::GpuDevice::headless() {
+        Ok(gpu) => gpu,
+        Err(e) => {
+            eprintln!("kneesim: warning: no frames rendered: {e}");
+            return Ok(());
+        }
+    };
+    let model = KneeModel::load(model_dir)?;
+    let mut short = simulation.trajectory.clone();
+    short.states.retain(|s| {
+        s.cycle == 1
+            && s.phase == kneesim::analysis::kinematics_csv::Phase::Flexing
+            && (s.flexion_deg().round() as i64) % 8 == 0
+    });
+    for view in [View::Lateral, View::Anterior] {
+        let settings = RenderSettings {
+            view,
+            width: 960,
+            height: 540,
+            ..RenderSettings::default()
+        };
+        let target = SequenceTarget {
+            frames_dir: out.join(format!("frames-{}", view.name())),
+            movie: None,
+            fps: 10,
+        };
+        let bar = progress_bar(short.states.len() as u64, "rendering frames");
+        let report = render_trajectory(&gpu, &model, &short, &settings, &target, &|done, _| {
+            bar.set_position(done as u64)
+        })?;
+        bar.finish_and_clear();
+        println!(
+            "{} {} frames written to {}",
+            report.frames,
+            view.name(),
+            report.frames_dir.display()
+        );
+    }
     Ok(())
 }
 
@@ -460,6 +554,54 @@ fn validate(
             kneesim::analysis::plots::write_figures(tmp, &figures).map(|_| ())
         })?;
         println!("written to {}", dir.display());
+    }
+    Ok(())
+}
+
+#[cfg(feature = "gui")]
+fn view(args: &ViewArgs) -> Result<()> {
+    let screenshot_after = match args.screenshot_after.as_deref() {
+        Some([frames, file]) => Some(kneesim::ui::ScreenshotAfter {
+            frames: frames.parse().map_err(|_| {
+                Error::invalid(format!(
+                    "--screenshot-after: {frames:?} is not a frame count"
+                ))
+            })?,
+            file: PathBuf::from(file),
+        }),
+        _ => None,
+    };
+    let options = kneesim::ui::ViewOptions {
+        simulated: args.simulated.clone(),
+        screenshot: args.screenshot.clone(),
+        screenshot_after,
+        flexion_deg: args.flexion,
+        size_px: [args.width, args.height],
+    };
+    kneesim::ui::view(load_model(args.model.as_deref())?, &options)
+}
+
+#[cfg(feature = "gui")]
+fn render(args: &kneesim::export::command::RenderArgs) -> Result<()> {
+    let solving = progress_bar(0, "solving");
+    let rendering = progress_bar(0, "rendering frames");
+    fn follow(bar: &ProgressBar) -> impl Fn(usize, usize) + '_ {
+        |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    }
+    let report =
+        kneesim::export::command::run(args, load_model, &follow(&solving), &follow(&rendering))?;
+    solving.finish_and_clear();
+    rendering.finish_and_clear();
+    println!(
+        "{} frames written to {}",
+        report.frames,
+        report.frames_dir.display()
+    );
+    if let Some(movie) = &report.movie {
+        println!("movie written to {}", movie.display());
     }
     Ok(())
 }

@@ -1,0 +1,496 @@
+//! Where the viewer's states come from, and the worker thread that produces them.
+//!
+//! The states are the simulation's own ([`crate::trajectory::State`]). Until the
+//! equilibrium solver lands they come from [`PrescribedFlexion`]: the tibia placed at each
+//! commanded flexion by the Grood & Suntay inverse ([`tibia_body_pose`]), the other five joint
+//! coordinates held at their MRI values, with the ligament law and the contact law evaluated
+//! at that pose (not an equilibrium: `converged` is false).
+//!
+//! Whatever computes states (prescribed kinematics now, the solver later) runs behind one
+//! small interface, a [`Worker`]: a thread that sends [`SourceEvent`]s over a channel, one
+//! state at a time, so the UI shows each as soon as it exists and never waits.
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+use std::thread::JoinHandle;
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::Result;
+use crate::analysis::kinematics_csv::Phase;
+use crate::anatomy::frames::BoneFrame;
+use crate::anatomy::jcs::{
+    JointCoordinates, clinical_translations, joint_coordinates, tibia_body_pose,
+};
+use crate::mechanics::contact::{BodyPoses, Compartment, DepthRate, TibiofemoralContact};
+use crate::mechanics::ligament::{LigamentParameters, ligament_state, path_length_mm};
+use crate::model::{Body, KneeModel, Side};
+use crate::protocol::PassiveFlexion;
+use crate::solver::SolverOptions;
+use crate::trajectory::{
+    ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State, Trajectory,
+};
+
+/// The five dependent motions of a state (paper §2.3.6), in [`crate::analysis::Motion::ALL`]
+/// order: abduction and external rotation in degrees, then S1–S3 in mm (the
+/// `medial_lateral_mm`, `anterior_posterior_mm`, `superior_inferior_mm` of kinematics.csv).
+pub fn dependent_motions(state: &State) -> [f64; 5] {
+    let c = &state.coordinates;
+    [
+        c.abduction_deg(),
+        c.external_rotation_deg(),
+        c.s1_mm,
+        c.s2_mm,
+        c.s3_mm,
+    ]
+}
+
+/// Smallest and largest flexion of the states (degrees), `None` without states.
+pub fn flexion_range_deg(trajectory: &Trajectory) -> Option<(f64, f64)> {
+    let mut flexions = trajectory.states.iter().map(State::flexion_deg);
+    let first = flexions.next()?;
+    Some(flexions.fold((first, first), |(lo, hi), f| (lo.min(f), hi.max(f))))
+}
+
+/// The knee at `flexion_deg`: linearly interpolated between the two consecutive states whose
+/// flexions bracket it (the first such pair, i.e. the first flexing pass), or the nearest
+/// state outside the range. Frames are interpolated as rigid motions (origin lerp, rotation
+/// slerp); penetration and the solver's bookkeeping are the nearer state's. `None` without
+/// states.
+pub fn state_at_flexion(trajectory: &Trajectory, flexion_deg: f64) -> Option<State> {
+    let states = &trajectory.states;
+    let bracket = states.windows(2).find(|w| {
+        let (a, b) = (w[0].flexion_deg(), w[1].flexion_deg());
+        a.min(b) <= flexion_deg && flexion_deg <= a.max(b) && a != b
+    });
+    let Some([a, b]) = bracket else {
+        let nearest = states.iter().min_by(|s, t| {
+            (s.flexion_deg() - flexion_deg)
+                .abs()
+                .total_cmp(&(t.flexion_deg() - flexion_deg).abs())
+        })?;
+        return Some(nearest.clone());
+    };
+    let t = (flexion_deg - a.flexion_deg()) / (b.flexion_deg() - a.flexion_deg());
+    Some(interpolate(a, b, t))
+}
+
+fn lerp(a: f64, b: f64, t: f64) -> f64 {
+    a + (b - a) * t
+}
+
+fn lerp_frame(a: &BoneFrame, b: &BoneFrame, t: f64) -> BoneFrame {
+    BoneFrame {
+        origin: a.origin + (b.origin - a.origin) * t,
+        rotation: a.rotation.slerp(&b.rotation, t),
+    }
+}
+
+fn interpolate(a: &State, b: &State, t: f64) -> State {
+    let (ca, cb) = (&a.coordinates, &b.coordinates);
+    let nearer = if t < 0.5 { a } else { b };
+    State {
+        coordinates: JointCoordinates {
+            flexion: lerp(ca.flexion, cb.flexion, t),
+            abduction: lerp(ca.abduction, cb.abduction, t),
+            external_rotation: lerp(ca.external_rotation, cb.external_rotation, t),
+            s1_mm: lerp(ca.s1_mm, cb.s1_mm, t),
+            s2_mm: lerp(ca.s2_mm, cb.s2_mm, t),
+            s3_mm: lerp(ca.s3_mm, cb.s3_mm, t),
+        },
+        clinical: crate::anatomy::jcs::ClinicalTranslations {
+            q1_mm: lerp(a.clinical.q1_mm, b.clinical.q1_mm, t),
+            q2_mm: lerp(a.clinical.q2_mm, b.clinical.q2_mm, t),
+            q3_mm: lerp(a.clinical.q3_mm, b.clinical.q3_mm, t),
+        },
+        femur_frame: lerp_frame(&a.femur_frame, &b.femur_frame, t),
+        tibia_frame: lerp_frame(&a.tibia_frame, &b.tibia_frame, t),
+        ligaments: a
+            .ligaments
+            .iter()
+            .zip(&b.ligaments)
+            .map(|(la, lb)| LigamentSample {
+                length_mm: lerp(la.length_mm, lb.length_mm, t),
+                strain: lerp(la.strain, lb.strain, t),
+                force_n: lerp(la.force_n, lb.force_n, t),
+            })
+            .collect(),
+        contact: [0, 1].map(|i| {
+            let (x, y) = (&a.contact[i], &b.contact[i]);
+            ContactSummary {
+                force_n: lerp(x.force_n, y.force_n, t),
+                max_penetration_mm: lerp(x.max_penetration_mm, y.max_penetration_mm, t),
+                area_mm2: lerp(x.area_mm2, y.area_mm2, t),
+                centre_of_pressure_mm: nearer.contact[i].centre_of_pressure_mm,
+            }
+        }),
+        ..nearer.clone()
+    }
+}
+
+/// States of prescribed passive flexion: the femur fixed at its MRI pose, the tibia placed by
+/// the joint coordinates of the MRI pose with the flexion replaced (no equilibrium: the
+/// stand-in until the solver lands), ligaments and contact evaluated there.
+pub struct PrescribedFlexion {
+    side: Side,
+    frames: ModelFrames,
+    mri_coordinates: JointCoordinates,
+    ligaments: Vec<PrescribedLigament>,
+    contact: TibiofemoralContact,
+}
+
+/// A model ligament's path (body, MRI-pose point) and its law, `None` when the ligament is
+/// disabled in the model (no force).
+type PrescribedLigament = (Vec<(Body, Point3<f64>)>, Option<LigamentParameters>);
+
+impl PrescribedFlexion {
+    /// Slack lengths from the lengths at 0° flexion (paper Eq. 3: the reference strain is the
+    /// strain at full extension).
+    pub fn new(model: &KneeModel) -> Result<PrescribedFlexion> {
+        let side = model.file.side;
+        let frames = ModelFrames::of(model)?;
+        let mri_coordinates = joint_coordinates(&frames.femur, &frames.tibia, side)?;
+        let mut source = PrescribedFlexion {
+            side,
+            frames,
+            mri_coordinates,
+            ligaments: Vec::new(),
+            contact: TibiofemoralContact::from_model(model)?,
+        };
+        let extension = source.poses_at(0.0);
+        for ligament in &model.file.ligaments {
+            let path: Vec<_> = ligament
+                .path
+                .iter()
+                .map(|a| (a.body, Point3::from(a.position_mm)))
+                .collect();
+            let params = if ligament.enabled {
+                let length = path_length_mm(&posed_path(&path, &extension));
+                Some(LigamentParameters::from_model(ligament, length)?)
+            } else {
+                None
+            };
+            source.ligaments.push((path, params));
+        }
+        Ok(source)
+    }
+
+    fn coordinates_at(&self, flexion_deg: f64) -> JointCoordinates {
+        JointCoordinates {
+            flexion: flexion_deg.to_radians(),
+            ..self.mri_coordinates
+        }
+    }
+
+    fn poses_at(&self, flexion_deg: f64) -> BodyPoses {
+        let femur = Isometry3::identity();
+        let tibia = tibia_body_pose(
+            &femur,
+            &self.frames.femur,
+            &self.frames.tibia,
+            &self.coordinates_at(flexion_deg),
+            self.side,
+        );
+        BodyPoses { femur, tibia }
+    }
+
+    /// The state at `flexion_deg`, numbered `step`.
+    pub fn state(&mut self, step: usize, flexion_deg: f64) -> Result<State> {
+        let coordinates = self.coordinates_at(flexion_deg);
+        let poses = self.poses_at(flexion_deg);
+        let ligaments = self
+            .ligaments
+            .iter()
+            .map(|(path, params)| {
+                let points = posed_path(path, &poses);
+                Ok(match params {
+                    Some(params) => {
+                        let s = ligament_state(&points, params)?;
+                        LigamentSample {
+                            length_mm: s.length_mm,
+                            strain: s.strain,
+                            force_n: s.force_n,
+                        }
+                    }
+                    None => LigamentSample {
+                        length_mm: path_length_mm(&points),
+                        ..LigamentSample::default()
+                    },
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let femur_frame = self.frames.femur.transformed(&poses.femur);
+        let tibia_frame = self.frames.tibia.transformed(&poses.tibia);
+        let clinical = clinical_translations(&femur_frame, &tibia_frame)?;
+        let patches = self.contact.evaluate(
+            &poses,
+            &tibia_frame.origin,
+            [DepthRate::Static, DepthRate::Static],
+        )?;
+        let contact = Compartment::ALL.map(|c| {
+            let p = &patches[c.index()];
+            ContactSummary {
+                force_n: p.force_on_tibia_n.norm(),
+                max_penetration_mm: p.max_penetration_mm,
+                area_mm2: p.contact_area_mm2,
+                centre_of_pressure_mm: p.centre_of_pressure_mm,
+            }
+        });
+        let penetration = Compartment::ALL.map(|c| {
+            patches[c.index()]
+                .penetration_mm
+                .iter()
+                .map(|&d| d as f32)
+                .collect()
+        });
+        Ok(State {
+            step,
+            cycle: 1,
+            phase: Phase::Flexing,
+            coordinates,
+            clinical,
+            femur_frame,
+            tibia_frame,
+            ligaments,
+            contact,
+            penetration_mm: Some(penetration),
+            load: ExternalLoad::default(),
+            // Prescribed, not solved: no equilibrium, no residual.
+            converged: false,
+            iterations: 0,
+            residual_force_n: f64::NAN,
+            residual_moment_nmm: f64::NAN,
+        })
+    }
+}
+
+fn posed_path(path: &[(Body, Point3<f64>)], poses: &BodyPoses) -> Vec<Point3<f64>> {
+    path.iter()
+        .map(|(body, p)| match body {
+            Body::Femur => poses.femur * p,
+            Body::Tibia | Body::Fibula => poses.tibia * p,
+        })
+        .collect()
+}
+
+/// `count` flexion angles from `from_deg` to `to_deg`, both included.
+pub fn flexion_steps_deg(from_deg: f64, to_deg: f64, count: usize) -> Vec<f64> {
+    match count {
+        0 => Vec::new(),
+        1 => vec![from_deg],
+        n => (0..n)
+            .map(|i| lerp(from_deg, to_deg, i as f64 / (n - 1) as f64))
+            .collect(),
+    }
+}
+
+/// What a [`Worker`] reports.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SourceEvent {
+    /// The next state, in order (boxed: a state is large, the other events are not).
+    State(Box<State>),
+    /// No more states.
+    Finished,
+    /// The work stopped with this one-line error.
+    Failed(String),
+}
+
+/// A thread computing states and sending them, one at a time, over a channel.
+pub struct Worker {
+    events: Receiver<SourceEvent>,
+    thread: Option<JoinHandle<()>>,
+    finished: bool,
+}
+
+impl Worker {
+    /// Run `job` on its own thread; it sends states through the sender it is given. Its
+    /// error, or its end, is reported after the states it sent. `wake` is called after every
+    /// event (e.g. to repaint the UI).
+    pub fn spawn(
+        job: impl FnOnce(&dyn Fn(State) -> bool) -> Result<()> + Send + 'static,
+        wake: impl Fn() + Send + 'static,
+    ) -> Worker {
+        let (sender, events) = channel();
+        let thread = std::thread::Builder::new()
+            .name("kneesim states".into())
+            .spawn(move || {
+                let send = |event, sender: &Sender<SourceEvent>| {
+                    let delivered = sender.send(event).is_ok();
+                    wake();
+                    delivered
+                };
+                let result = job(&|state| send(SourceEvent::State(Box::new(state)), &sender));
+                send(
+                    match result {
+                        Ok(()) => SourceEvent::Finished,
+                        Err(e) => SourceEvent::Failed(e.to_string()),
+                    },
+                    &sender,
+                );
+            })
+            .ok();
+        if thread.is_none() {
+            // Without a thread there is nothing to wait for; say so as an event.
+            let (sender, failed) = channel();
+            let _ = sender.send(SourceEvent::Failed(
+                "could not start a worker thread".into(),
+            ));
+            return Worker {
+                events: failed,
+                thread: None,
+                finished: false,
+            };
+        }
+        Worker {
+            events,
+            thread,
+            finished: false,
+        }
+    }
+
+    /// Prescribed flexion of `model` at `flexion_deg`, one state per angle.
+    pub fn prescribed_flexion(
+        model: Arc<KneeModel>,
+        flexion_deg: Vec<f64>,
+        wake: impl Fn() + Send + 'static,
+    ) -> Worker {
+        Worker::spawn(
+            move |send| {
+                let mut source = PrescribedFlexion::new(&model)?;
+                for (step, &angle) in flexion_deg.iter().enumerate() {
+                    if !send(source.state(step, angle)?) {
+                        break; // nobody listens any more
+                    }
+                }
+                Ok(())
+            },
+            wake,
+        )
+    }
+
+    /// Passive flexion of `model` solved to equilibrium ([`crate::protocol::passive_flexion`]),
+    /// each state sent as soon as it is solved. The solve runs to its end even when nobody
+    /// listens any more (the solver has no cancel).
+    pub fn solve_passive_flexion(
+        model: Arc<KneeModel>,
+        protocol: PassiveFlexion,
+        wake: impl Fn() + Send + 'static,
+    ) -> Worker {
+        Worker::spawn(
+            move |send| {
+                crate::protocol::passive_flexion(
+                    &model,
+                    &protocol,
+                    &SolverOptions::default(),
+                    |state| {
+                        send(state.clone());
+                    },
+                )
+                .map(|_| ())
+            },
+            wake,
+        )
+    }
+
+    /// The events that have arrived, without waiting.
+    pub fn poll(&mut self) -> Vec<SourceEvent> {
+        let mut events = Vec::new();
+        loop {
+            match self.events.try_recv() {
+                Ok(event) => {
+                    self.finished |= !matches!(event, SourceEvent::State(_));
+                    events.push(event);
+                }
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    self.finished = true;
+                    break;
+                }
+            }
+        }
+        events
+    }
+
+    /// Whether the last event (end or error) has been polled.
+    pub fn is_finished(&self) -> bool {
+        self.finished
+    }
+
+    /// Wait for the thread to end (after [`Worker::poll`] has seen its end, this is immediate).
+    pub fn join(&mut self) {
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+impl std::fmt::Debug for Worker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Worker")
+            .field("finished", &self.finished)
+            .finish_non_exhaustive()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, Vector3};
+
+    fn state(step: usize, flexion_deg: f64, force_n: f64) -> State {
+        let frame = |z: f64| BoneFrame {
+            origin: Point3::new(0.0, 0.0, z),
+            rotation: Rotation3::from_axis_angle(&Vector3::x_axis(), -flexion_deg.to_radians()),
+        };
+        State {
+            step,
+            cycle: 1,
+            phase: Phase::Flexing,
+            coordinates: JointCoordinates::from_deg(flexion_deg, 0.0, 0.0, 0.0, 0.0, 0.0),
+            clinical: Default::default(),
+            femur_frame: frame(0.0),
+            tibia_frame: frame(-flexion_deg),
+            ligaments: vec![LigamentSample {
+                length_mm: 30.0,
+                strain: 0.0,
+                force_n,
+            }],
+            contact: Default::default(),
+            penetration_mm: None,
+            load: ExternalLoad::default(),
+            converged: true,
+            iterations: 3,
+            residual_force_n: 0.0,
+            residual_moment_nmm: 0.0,
+        }
+    }
+
+    #[test]
+    fn interpolates_between_bracketing_states() {
+        let trajectory = Trajectory {
+            side: Side::Right,
+            ligaments: vec!["aACL".into()],
+            states: vec![
+                state(0, 0.0, 0.0),
+                state(1, 10.0, 100.0),
+                state(2, 20.0, 50.0),
+            ],
+        };
+        let s = state_at_flexion(&trajectory, 12.5).unwrap();
+        assert!((s.flexion_deg() - 12.5).abs() < 1e-9);
+        assert!((s.ligaments[0].force_n - 87.5).abs() < 1e-9);
+        assert!((s.tibia_frame.origin.z + 12.5).abs() < 1e-9);
+        let angle = s.tibia_frame.rotation.angle().to_degrees();
+        assert!((angle - 12.5).abs() < 1e-9, "{angle}");
+        // Outside the range: the nearest state.
+        assert_eq!(state_at_flexion(&trajectory, -5.0).unwrap().step, 0);
+        assert_eq!(state_at_flexion(&trajectory, 90.0).unwrap().step, 2);
+        assert_eq!(flexion_range_deg(&trajectory), Some((0.0, 20.0)));
+    }
+
+    #[test]
+    fn steps_include_both_ends() {
+        assert_eq!(flexion_steps_deg(0.0, 90.0, 4), vec![0.0, 30.0, 60.0, 90.0]);
+        assert_eq!(flexion_steps_deg(5.0, 90.0, 1), vec![5.0]);
+    }
+}
