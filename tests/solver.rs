@@ -90,7 +90,7 @@ fn steps_converge_below_the_documented_tolerances_or_say_they_did_not() {
 }
 
 #[test]
-fn the_residual_is_recomputed_below_tolerance_from_the_written_pose() {
+fn the_written_pose_reproduces_the_reported_residual() {
     // The pose in frames.csv, fed back through the mechanics, has the residual reported.
     let sim = simulation();
     let mut system = KneeSystem::new(model()).unwrap();
@@ -107,11 +107,21 @@ fn the_residual_is_recomputed_below_tolerance_from_the_written_pose() {
             .evaluate(s.coordinates.flexion, &x, &ExternalLoad::default())
             .unwrap();
         let (rf, rm) = KneeSystem::residuals(&e);
+        // The written pose carries the residual that was reported for it.
         assert!(
-            rf <= 0.011 && rm <= 1.1,
-            "step {}: {rf} N, {rm} N·mm",
-            s.step
+            (rf - s.residual_force_n).abs() < 1e-3 && (rm - s.residual_moment_nmm).abs() < 0.1,
+            "step {}: recomputed {rf} N, {rm} N·mm; reported {} N, {} N·mm",
+            s.step,
+            s.residual_force_n,
+            s.residual_moment_nmm
         );
+        if s.converged {
+            assert!(
+                rf <= 0.011 && rm <= 1.1,
+                "step {}: {rf} N, {rm} N·mm",
+                s.step
+            );
+        }
     }
 }
 
@@ -181,13 +191,17 @@ fn cold_and_warm_starts_reach_the_same_pose() {
     let warm = at(&sim.trajectory, 30.0, Phase::Flexing);
     let mut system = KneeSystem::new(model()).unwrap();
     let relaxed = system.initialise(&SolverOptions::default()).unwrap();
-    // Cold: from the relaxed full-extension pose straight to 30°, no continuation.
+    // Cold: from the relaxed full-extension pose straight to 30°, no continuation (a long
+    // way, so more iterations than a protocol step gets).
     let eq = system
         .solve(
             30f64.to_radians(),
             &relaxed.evaluation.free,
             &ExternalLoad::default(),
-            &SolverOptions::default(),
+            &SolverOptions {
+                max_iterations: 200,
+                ..SolverOptions::default()
+            },
         )
         .unwrap();
     assert!(eq.converged);

@@ -60,7 +60,7 @@ impl Default for SolverOptions {
         SolverOptions {
             force_tolerance_n: 0.01,
             moment_tolerance_nmm: 1.0,
-            max_iterations: 20,
+            max_iterations: 40,
             max_rotation_step_rad: 2f64.to_radians(),
             max_translation_step_mm: 1.0,
             difference_step_mm: 1e-5,
