@@ -208,7 +208,7 @@ fn force_displacement_curves_rise_monotonically_and_return_to_the_unloaded_state
     print_results("intact", sim);
     assert_eq!(sim.curves.len(), 6);
     let states = &sim.simulation.trajectory.states;
-    // Three steps of the external rotation at 90° stall a little above the tolerance (the
+    // Two or three steps of the rotation at 90° stall a little above the tolerance (the
     // tibia swings 30° there): they are marked, and the curve is judged on the others.
     let failed = &sim.simulation.statistics.not_converged;
     assert!(failed.len() <= 3, "{failed:?}");

@@ -562,25 +562,7 @@ impl LaxitySimulation {
 
     /// The laxity table and the solver's statistics.
     pub fn report(&self) -> String {
-        let mut out = laxity_table(&self.curves);
-        let st = &self.simulation.statistics;
-        let _ = writeln!(
-            out,
-            "{} steps, {} converged, {:.1} iterations per step (max {}), {:.2} s",
-            st.steps,
-            st.converged,
-            st.iterations_total as f64 / st.steps.max(1) as f64,
-            st.iterations_max,
-            st.setup_s + st.solve_s
-        );
-        if !st.not_converged.is_empty() {
-            let _ = writeln!(
-                out,
-                "not converged (residual in kinematics.csv): steps {:?}",
-                st.not_converged
-            );
-        }
-        out
+        laxity_table(&self.curves) + &self.simulation.statistics.report()
     }
 }
 

@@ -305,21 +305,27 @@ impl Simulation {
                 if s.converged { "" } else { "  (not converged)" }
             );
         }
-        let st = &self.statistics;
-        let _ = writeln!(
-            out,
-            "{} steps, {} converged, {:.1} iterations per step (max {}), {:.2} s",
-            st.steps,
-            st.converged,
-            st.iterations_total as f64 / st.steps.max(1) as f64,
-            st.iterations_max,
-            st.setup_s + st.solve_s
+        out + &self.statistics.report()
+    }
+}
+
+impl RunStatistics {
+    /// Steps, convergence, iterations and time in a line, and the steps that did not converge.
+    pub fn report(&self) -> String {
+        use std::fmt::Write as _;
+        let mut out = format!(
+            "{} steps, {} converged, {:.1} iterations per step (max {}), {:.2} s\n",
+            self.steps,
+            self.converged,
+            self.iterations_total as f64 / self.steps.max(1) as f64,
+            self.iterations_max,
+            self.setup_s + self.solve_s
         );
-        if !st.not_converged.is_empty() {
+        if !self.not_converged.is_empty() {
             let _ = writeln!(
                 out,
                 "not converged (residual in kinematics.csv): steps {:?}",
-                st.not_converged
+                self.not_converged
             );
         }
         out
