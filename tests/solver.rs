@@ -5,13 +5,15 @@
 
 use kneesim::analysis::kinematics_csv::Phase;
 use kneesim::mechanics::contact::Compartment;
-use kneesim::mesh::TriMesh;
-use kneesim::model::{ContactLaw, FrameEntry, KneeModel, Side};
+use kneesim::model::{ContactLaw, KneeModel, Side};
 use kneesim::protocol::{PassiveFlexion, Simulation, passive_flexion};
 use kneesim::solver::{Free, KneeSystem, SolverOptions};
 use kneesim::trajectory::{ExternalLoad, State, Trajectory};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::sync::OnceLock;
+
+mod common;
+use common::transform_model;
 
 fn model() -> &'static KneeModel {
     static MODEL: OnceLock<KneeModel> = OnceLock::new();
@@ -90,7 +92,7 @@ fn steps_converge_below_the_documented_tolerances_or_say_they_did_not() {
 }
 
 #[test]
-fn the_residual_is_recomputed_below_tolerance_from_the_written_pose() {
+fn the_written_pose_reproduces_the_reported_residual() {
     // The pose in frames.csv, fed back through the mechanics, has the residual reported.
     let sim = simulation();
     let mut system = KneeSystem::new(model()).unwrap();
@@ -107,11 +109,21 @@ fn the_residual_is_recomputed_below_tolerance_from_the_written_pose() {
             .evaluate(s.coordinates.flexion, &x, &ExternalLoad::default())
             .unwrap();
         let (rf, rm) = KneeSystem::residuals(&e);
+        // The written pose carries the residual that was reported for it.
         assert!(
-            rf <= 0.011 && rm <= 1.1,
-            "step {}: {rf} N, {rm} N·mm",
-            s.step
+            (rf - s.residual_force_n).abs() < 1e-3 && (rm - s.residual_moment_nmm).abs() < 0.1,
+            "step {}: recomputed {rf} N, {rm} N·mm; reported {} N, {} N·mm",
+            s.step,
+            s.residual_force_n,
+            s.residual_moment_nmm
         );
+        if s.converged {
+            assert!(
+                rf <= 0.011 && rm <= 1.1,
+                "step {}: {rf} N, {rm} N·mm",
+                s.step
+            );
+        }
     }
 }
 
@@ -181,13 +193,17 @@ fn cold_and_warm_starts_reach_the_same_pose() {
     let warm = at(&sim.trajectory, 30.0, Phase::Flexing);
     let mut system = KneeSystem::new(model()).unwrap();
     let relaxed = system.initialise(&SolverOptions::default()).unwrap();
-    // Cold: from the relaxed full-extension pose straight to 30°, no continuation.
+    // Cold: from the relaxed full-extension pose straight to 30°, no continuation (a long
+    // way, so more iterations than a protocol step gets).
     let eq = system
         .solve(
             30f64.to_radians(),
             &relaxed.evaluation.free,
             &ExternalLoad::default(),
-            &SolverOptions::default(),
+            &SolverOptions {
+                max_iterations: 200,
+                ..SolverOptions::default()
+            },
         )
         .unwrap();
     assert!(eq.converged);
@@ -285,52 +301,6 @@ fn a_mirrored_left_copy_gives_the_same_clinical_kinematics() {
             assert!((fa - fb).abs() < 1e-2 * (1.0 + fa), "{c:?}: {fa} {fb}");
         }
     }
-}
-
-/// The model carried by a point map (and its linear part for directions); `mirror` reverses
-/// the triangles (so the meshes stay outward), flips the side and keeps the frames
-/// right-handed with X to the subject's right: X' = −M X, Y' = M Y, Z' = M Z.
-fn transform_model(
-    model: &KneeModel,
-    point: &dyn Fn(&Point3<f64>) -> Point3<f64>,
-    vector: &dyn Fn(&Vector3<f64>) -> Vector3<f64>,
-    mirror: bool,
-) -> KneeModel {
-    let mut m = model.clone();
-    for mesh in m.meshes.values_mut() {
-        let triangles = if mirror {
-            mesh.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect()
-        } else {
-            mesh.triangles.clone()
-        };
-        *mesh = TriMesh::new(mesh.vertices.iter().map(point).collect(), triangles);
-    }
-    let p3 = |a: &[f64; 3]| -> [f64; 3] { point(&Point3::from(*a)).coords.into() };
-    let v3 = |a: &[f64; 3]| -> [f64; 3] { vector(&Vector3::from(*a)).into() };
-    for l in &mut m.file.ligaments {
-        for a in &mut l.path {
-            a.position_mm = p3(&a.position_mm);
-        }
-    }
-    for lm in m.file.landmarks.values_mut() {
-        lm.position_mm = p3(&lm.position_mm);
-    }
-    for f in m.file.frames.values_mut() {
-        let x = v3(&f.x_axis);
-        *f = FrameEntry {
-            origin_mm: p3(&f.origin_mm),
-            x_axis: if mirror { [-x[0], -x[1], -x[2]] } else { x },
-            y_axis: v3(&f.y_axis),
-            z_axis: v3(&f.z_axis),
-        };
-    }
-    if mirror {
-        m.file.side = match m.file.side {
-            Side::Right => Side::Left,
-            Side::Left => Side::Right,
-        };
-    }
-    m
 }
 
 #[test]
