@@ -884,3 +884,66 @@ fn importing_a_segmentation_runs_in_the_background() {
     assert!(frames > 10, "only {frames} frames ran during the import");
     assert!(seen.len() >= 3, "the progress did not move: {seen:?}");
 }
+
+#[test]
+fn laxity_protocol_and_scenario_file_from_the_menus() {
+    let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
+    harness.get_by_label("protocol").click();
+    harness.run();
+    harness.get_by_label("drawer").click();
+    harness.step();
+    assert_eq!(
+        harness.state().protocol(),
+        Some(kneesim::ui::ProtocolChoice::Clinical(
+            kneesim::protocol::laxity::ClinicalProtocol::Drawer
+        ))
+    );
+    // The drawer approaches 30° unloaded, then ramps the anterior load there.
+    step_until(&mut harness, 300.0, "a loaded drawer state", |app| {
+        app.state
+            .trajectory
+            .states
+            .iter()
+            .any(|s| !s.load.is_zero())
+    });
+    let loaded = harness
+        .state()
+        .state
+        .trajectory
+        .states
+        .iter()
+        .find(|s| !s.load.is_zero())
+        .unwrap()
+        .clone();
+    assert!(
+        (loaded.flexion_deg() - 30.0).abs() < 1e-6,
+        "{}",
+        loaded.flexion_deg()
+    );
+    assert!(loaded.load.force_n.norm() > 1.0, "{:?}", loaded.load);
+
+    // A scenario file: sMCL ruptured; loading it re-solves (cancelling the drawer).
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("smcl-rupture.toml");
+    std::fs::write(&file, "remove = [\"sMCL\"]\n").unwrap();
+    harness.state_mut().scenario_path = file.display().to_string();
+    harness.get_by_label("Load").click();
+    harness.step();
+    assert_eq!(harness.state().scenario.label(), "smcl-rupture");
+    let smcl = harness.state().state.ligament_index("sMCL").unwrap();
+    assert!(!harness.state().state.model.file.ligaments[smcl].enabled);
+    assert!(
+        harness.state().state.trajectory.states.len() <= 2,
+        "the old states were kept"
+    );
+    // A bad file: one line, nothing changes.
+    std::fs::write(&file, "remove = [\"ACL\"]\n").unwrap();
+    harness.get_by_label("Load").click();
+    harness.step();
+    let message = harness.state().message.clone().unwrap_or_default();
+    assert!(
+        message.contains("smcl-rupture.toml") && !message.contains('\n'),
+        "{message}"
+    );
+    assert_eq!(harness.state().scenario.label(), "smcl-rupture");
+}

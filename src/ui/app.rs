@@ -3,7 +3,7 @@
 //! The same [`ViewerApp::ui`] runs in the window (eframe), headless ([`super::headless`]) and
 //! in the tests (egui_kittest).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use eframe::egui;
@@ -102,6 +102,10 @@ pub struct ViewerApp {
     /// removals from the mechanics.
     base_model: Arc<KneeModel>,
     pub scenario: Scenario,
+    /// Scenario files loaded so far (offered in the scenario menu).
+    scenario_files: Vec<Scenario>,
+    /// The scenario file to load, as typed.
+    pub scenario_path: String,
     /// Per ligament: the user's "remove from / restore to mechanics", over the scenario.
     mechanics_overrides: Vec<Option<bool>>,
     live: Option<LiveSolver>,
@@ -153,6 +157,8 @@ impl ViewerApp {
             mechanics_overrides: vec![None; model.file.ligaments.len()],
             base_model: model,
             scenario: Scenario::Intact,
+            scenario_files: Vec::new(),
+            scenario_path: String::new(),
             live: None,
             live_requested: None,
             export_dir: DEFAULT_EXPORT_DIR.into(),
@@ -189,8 +195,8 @@ impl ViewerApp {
 
     /// The model the protocol runs on: the opened one in the scenario, with the user's
     /// removals from (and restorations to) the mechanics.
-    fn mechanics_model(&self) -> KneeModel {
-        let mut model = self.scenario.apply(&self.base_model);
+    fn mechanics_model(&self) -> Result<KneeModel> {
+        let mut model = self.scenario.apply(&self.base_model)?;
         for (ligament, choice) in model
             .file
             .ligaments
@@ -201,7 +207,7 @@ impl ViewerApp {
                 ligament.enabled = *enabled;
             }
         }
-        model
+        Ok(model)
     }
 
     /// (Re)compute the states of the current model on a worker thread; a worker still
@@ -209,7 +215,13 @@ impl ViewerApp {
     fn start_worker(&mut self) {
         let wake = self.wake.clone();
         let wake = move || wake();
-        let model = Arc::new(self.mechanics_model());
+        let model = match self.mechanics_model() {
+            Ok(model) => Arc::new(model),
+            Err(e) => {
+                self.state.error = Some(format!("scenario {}: {e}", self.scenario.label()));
+                return;
+            }
+        };
         self.state.model = model.clone();
         self.state.live = None;
         self.live_requested = None;
@@ -223,10 +235,12 @@ impl ViewerApp {
                 flexion_steps_deg(0.0, *max_flexion_deg, *steps),
                 wake,
             ),
-            Some(StateSource::Solver(protocol)) => match protocol.steps() {
+            Some(StateSource::Solver(protocol)) => match protocol.steps(model.file.side) {
                 Ok(steps) => {
-                    let live_wake = self.wake.clone();
-                    self.live = Some(LiveSolver::start(model.clone(), move || live_wake()));
+                    if protocol.solves_between_steps() {
+                        let live_wake = self.wake.clone();
+                        self.live = Some(LiveSolver::start(model.clone(), move || live_wake()));
+                    }
                     Worker::solve_steps(model, steps, wake)
                 }
                 Err(e) => {
@@ -559,14 +573,17 @@ impl ViewerApp {
                         for p in ProtocolChoice::all() {
                             let selected = protocol.is_some_and(|c| c.same_kind(&p));
                             if ui.selectable_label(selected, p.label()).clicked() && !selected {
-                                chosen = Some((p, self.scenario));
+                                chosen = Some((p, self.scenario.clone()));
                             }
                         }
                     });
                 egui::ComboBox::from_label("scenario")
                     .selected_text(self.scenario.label())
                     .show_ui(ui, |ui| {
-                        for s in Scenario::ALL {
+                        let choices = Scenario::built_in()
+                            .into_iter()
+                            .chain(self.scenario_files.iter().cloned());
+                        for s in choices {
                             if ui.selectable_label(self.scenario == s, s.label()).clicked()
                                 && self.scenario != s
                             {
@@ -574,6 +591,27 @@ impl ViewerApp {
                             }
                         }
                     });
+                let label = ui.label("scenario file");
+                ui.add(
+                    egui::TextEdit::singleline(&mut self.scenario_path)
+                        .desired_width(120.0)
+                        .hint_text("FILE.toml")
+                        .id_salt("scenario file"),
+                )
+                .labelled_by(label.id);
+                if ui.button("Load").clicked() {
+                    // Applied once here, so that a bad file is a message, not a lost solve.
+                    let read = Scenario::read(Path::new(self.scenario_path.trim()))
+                        .and_then(|s| s.apply(&self.base_model).map(|_| s));
+                    match read {
+                        Ok(s) => {
+                            self.scenario_files.retain(|f| f.label() != s.label());
+                            self.scenario_files.push(s.clone());
+                            chosen = Some((current, s));
+                        }
+                        Err(e) => self.message = Some(format!("scenario: {e}")),
+                    }
+                }
             });
             ui.separator();
             let state = &self.state;
