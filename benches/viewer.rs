@@ -1,18 +1,45 @@
-//! Cost of one frame of the whole viewer while scrubbing: the flexion moves every frame, so
-//! the 3D view (1280×720 pixels) is redrawn, copied into egui's texture and painted with the
-//! panels and plots; the GPU work is waited for (no readback). Target: ≥ 30 frames per second
-//! on the CPU renderer (issue 8).
+//! Cost of one frame of the whole viewer, and of a live solve (issue 8's targets: ≥ 30 frames
+//! per second scrubbing at 1280×720 on the CPU renderer; a live solve answers in < 20 ms).
+//!
+//! - `scrubbing_view_1280x720`: the flexion moves every frame with no pointer pressed (arrow
+//!   keys, playback of a paused view): the 3D view (1280×720 pixels, the window then
+//!   ~1530×990) is drawn at full resolution, copied and painted with the panels and plots;
+//!   the GPU work is waited for (no readback).
+//! - `dragging_view_1280x720`: the same while the pointer is pressed (dragging the slider):
+//!   the view is drawn at half resolution each way.
+//! - `dragging_window_1280x720`: dragging in the default window (the whole UI 1280×720).
+//! - `idle`: nothing changed; the 3D view is not redrawn (in a window eframe does not even
+//!   run such a frame: it repaints only on input or a worker's news).
+//! - `live_solve`: the worker's answer at a new angle between computed steps, from the request
+//!   to the state, warm-started from the nearest state.
 
 use std::sync::Arc;
+use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use eframe::egui;
+use kneesim::protocol::PassiveFlexion;
 use kneesim::ui::headless::{HeadlessUi, render_state};
+use kneesim::ui::live::{LiveRequest, LiveSolver, free_coordinates};
 use kneesim::ui::{StateSource, ViewerApp};
 
 /// The 3D view's size.
 const VIEW_PX: [u32; 2] = [1280, 720];
+/// The default window (`kneesim::ui::window::WINDOW_SIZE`).
+const WINDOW_PX: [u32; 2] = [1280, 720];
 
-fn scrubbing_frame(c: &mut Criterion) {
+fn press(ui: &mut HeadlessUi, app: &ViewerApp, pressed: bool) {
+    let pos = app.scene_rect().unwrap().center();
+    ui.push_event(egui::Event::PointerMoved(pos));
+    ui.push_event(egui::Event::PointerButton {
+        pos,
+        button: egui::PointerButton::Primary,
+        pressed,
+        modifiers: Default::default(),
+    });
+}
+
+fn frames(c: &mut Criterion) {
     let model = Arc::new(kneesim::import::embedded_model().unwrap().0);
     let rs = render_state().unwrap();
     let mut app = ViewerApp::new(model, StateSource::prescribed(), Some(&rs), || {}).unwrap();
@@ -34,26 +61,91 @@ fn scrubbing_frame(c: &mut Criterion) {
         VIEW_PX,
         "the 3D view's size"
     );
+    eprintln!("window {width}×{height} for a 1280×720 view");
     let mut flexion_deg = 0.0;
+    let mut scrub = |app: &mut ViewerApp, ui: &mut HeadlessUi| {
+        // 0.7° per frame: between the 1° states, so every frame interpolates.
+        flexion_deg = (flexion_deg + 0.7) % 120.0;
+        app.state.set_flexion_deg(flexion_deg);
+        ui.frame(app, false).unwrap()
+    };
     c.bench_function("viewer_frame_scrubbing_view_1280x720", |b| {
-        b.iter(|| {
-            // 0.7° per frame: between the 1° states, so every frame interpolates.
-            flexion_deg = (flexion_deg + 0.7) % 120.0;
-            app.state.set_flexion_deg(flexion_deg);
-            ui.frame(&mut app, false).unwrap()
-        })
+        b.iter(|| scrub(&mut app, &mut ui))
     });
+    press(&mut ui, &app, true);
+    c.bench_function("viewer_frame_dragging_view_1280x720", |b| {
+        b.iter(|| scrub(&mut app, &mut ui))
+    });
+    assert!(app.interactive_draws() > 0, "no reduced-resolution frame");
+    press(&mut ui, &app, false);
+    ui.frame(&mut app, false).unwrap();
     let draws = app.scene_draws();
     c.bench_function("viewer_frame_idle", |b| {
         b.iter(|| ui.frame(&mut app, false).unwrap())
     });
     // Nothing changed: the 3D view was not redrawn.
     assert_eq!(app.scene_draws(), draws);
+
+    let mut window = HeadlessUi::new(&rs, WINDOW_PX[0], WINDOW_PX[1]).unwrap();
+    for _ in 0..2 {
+        window.frame(&mut app, false).unwrap();
+    }
+    press(&mut window, &app, true);
+    c.bench_function("viewer_frame_dragging_window_1280x720", |b| {
+        b.iter(|| scrub(&mut app, &mut window))
+    });
+}
+
+fn live_solve(c: &mut Criterion) {
+    let model = Arc::new(kneesim::import::embedded_model().unwrap().0);
+    let protocol = PassiveFlexion {
+        cycles: 1,
+        max_flexion_deg: 60.0,
+        step_deg: 5.0,
+    };
+    let mut app = ViewerApp::new(
+        model.clone(),
+        StateSource::passive_flexion(protocol),
+        None,
+        || {},
+    )
+    .unwrap();
+    app.wait_for_states();
+    let at_35 = app
+        .state
+        .trajectory
+        .states
+        .iter()
+        .find(|s| (s.flexion_deg() - 35.0).abs() < 1e-9)
+        .unwrap()
+        .clone();
+    let live = LiveSolver::start(model, || {});
+    let mut k = 0u32;
+    let mut solve = || {
+        // A new angle each time between 35° and 37.5°, from the 35° state.
+        k = (k + 1) % 250;
+        live.request(LiveRequest {
+            flexion_deg: 35.0 + f64::from(k) * 0.01,
+            start: free_coordinates(&at_35),
+            load: at_35.load,
+        });
+        loop {
+            if let Some(answer) = live.poll() {
+                let converged = answer.state.as_ref().is_ok_and(|s| s.converged);
+                assert!(converged, "{answer:?}");
+                return answer.solve_ms;
+            }
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    };
+    // The first request waits for the live solver's set-up (its own initialise).
+    solve();
+    c.bench_function("viewer_live_solve_new_angle", |b| b.iter(&mut solve));
 }
 
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = scrubbing_frame
+    targets = frames, live_solve
 }
 criterion_main!(benches);

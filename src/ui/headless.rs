@@ -61,6 +61,8 @@ pub struct HeadlessUi {
     render_state: RenderState,
     target: Target,
     frames: u32,
+    /// Input events for the next frame (a pressed pointer stays pressed until released).
+    events: Vec<egui::Event>,
 }
 
 impl HeadlessUi {
@@ -71,7 +73,13 @@ impl HeadlessUi {
             render_state: render_state.clone(),
             target: Target::new(&render_state.device, width, height, 1)?,
             frames: 0,
+            events: Vec::new(),
         })
+    }
+
+    /// Give the next frame this input event (e.g. a pointer press, as while dragging).
+    pub fn push_event(&mut self, event: egui::Event) {
+        self.events.push(event);
     }
 
     /// Run one frame of `app` (at 60 frames per second of simulated time), paint it and
@@ -85,6 +93,7 @@ impl HeadlessUi {
             )),
             time: Some(f64::from(self.frames) / 60.0),
             predicted_dt: 1.0 / 60.0,
+            events: std::mem::take(&mut self.events),
             ..Default::default()
         };
         self.frames += 1;
