@@ -45,6 +45,24 @@ impl Error {
     }
 }
 
+/// Parse TOML into `T`; a syntax or schema error becomes one line naming the line and
+/// showing it (toml's own messages span several lines with a source excerpt).
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T> {
+    toml::from_str(text).map_err(|e| {
+        let at = e
+            .span()
+            .map(|s| {
+                let start = s.start.min(text.len());
+                let line = text[..start].matches('\n').count() + 1;
+                let content = text.lines().nth(line - 1).unwrap_or("").trim();
+                let content: String = content.chars().take(60).collect();
+                format!("line {line} `{content}`: ")
+            })
+            .unwrap_or_default();
+        Error::invalid(format!("{at}{}", e.message().trim()))
+    })
+}
+
 /// Shorthand for `Err(Error::invalid(format!(...)))`.
 #[macro_export]
 macro_rules! bail {

@@ -537,7 +537,7 @@ fn protocol_files_parse_and_bad_ones_name_the_segment() {
         ),
         (
             "[[segment]]\nsteps = 1\nanterior = 3\n",
-            "line 3: unknown field `anterior`",
+            "line 3 `anterior = 3`: unknown field `anterior`",
         ),
         ("name = \"x\"\n", "missing field `segment`"),
     ] {

@@ -248,22 +248,7 @@ impl ModelFile {
     /// Parse `model.toml` text and check it: schema version, required structures, finite
     /// numbers, unique ligament names.
     pub fn parse(text: &str) -> Result<Self> {
-        let model: ModelFile = toml::from_str(text).map_err(|e| {
-            // toml's messages span several lines (with a source excerpt): keep one.
-            let msg = e.message().to_string();
-            // Name the line and show it, so a wrong value is found without a second look.
-            let at = e
-                .span()
-                .map(|s| {
-                    let start = s.start.min(text.len());
-                    let line = text[..start].matches('\n').count() + 1;
-                    let content = text.lines().nth(line - 1).unwrap_or("").trim();
-                    let content: String = content.chars().take(60).collect();
-                    format!("line {line} `{content}`: ")
-                })
-                .unwrap_or_default();
-            Error::invalid(format!("{at}{msg}"))
-        })?;
+        let model: ModelFile = crate::error::parse_toml(text)?;
         model.validate()?;
         Ok(model)
     }

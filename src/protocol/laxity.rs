@@ -390,16 +390,7 @@ pub const MAX_STEPS: u64 = 100_000;
 impl ProtocolFile {
     /// Parse protocol TOML; errors name the line or the segment, not the file.
     pub fn parse(text: &str) -> Result<Self> {
-        let file: ProtocolFile = toml::from_str(text).map_err(|e| {
-            let at = e
-                .span()
-                .map(|s| {
-                    let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
-                    format!("line {line}: ")
-                })
-                .unwrap_or_default();
-            Error::invalid(format!("{at}{}", e.message().trim()))
-        })?;
+        let file: ProtocolFile = crate::error::parse_toml(text)?;
         validate_segments(&file.segments)?;
         Ok(file)
     }

@@ -106,16 +106,7 @@ pub struct Scenario {
 impl Scenario {
     /// Parse scenario TOML (errors name the line, not the file).
     pub fn parse(text: &str, name: &str, path: &Path) -> Result<Self> {
-        let file: ScenarioFile = toml::from_str(text).map_err(|e| {
-            let at = e
-                .span()
-                .map(|s| {
-                    let line = text[..s.start.min(text.len())].matches('\n').count() + 1;
-                    format!("line {line}: ")
-                })
-                .unwrap_or_default();
-            Error::invalid(format!("{at}{}", e.message().trim()))
-        })?;
+        let file: ScenarioFile = crate::error::parse_toml(text)?;
         let name = file.name.clone().unwrap_or_else(|| name.to_string());
         if name.is_empty()
             || name == INTACT
