@@ -535,10 +535,7 @@ impl ViewerApp {
         ui.horizontal(|ui| {
             ui.label("camera");
             for (i, view) in View::ALL.iter().enumerate() {
-                if ui
-                    .button(format!("{} {}", i + 1, view_name(*view)))
-                    .clicked()
-                {
+                if ui.button(format!("{} {}", i + 1, view.name())).clicked() {
                     state.set_view(*view);
                 }
             }
@@ -859,17 +856,6 @@ pub enum ExportKind {
     Movie,
     Csv,
     Open,
-}
-
-fn view_name(view: View) -> &'static str {
-    match view {
-        View::Anterior => "anterior",
-        View::Posterior => "posterior",
-        View::Medial => "medial",
-        View::Lateral => "lateral",
-        View::Superior => "superior",
-        View::Isometric => "isometric",
-    }
 }
 
 /// One checkbox per group and per ligament, each ligament with its force and strain now; a
