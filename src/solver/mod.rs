@@ -14,25 +14,23 @@
 //! the energy gradient (at the deepest vertex) is not, so the solver drives Q to zero and
 //! uses a residual norm, not Π, as its merit function.
 //!
-//! **Method**: Newton steps with the analytic stiffness K = Jᵀ K_w J (each point force's
-//! 3×3 stiffness carried to the tibia's twist, plus the geometric terms of rotating levers
-//! and follower loads), capped in size and backtracked on the merit
-//! φ = Σ (Q_rot/tol_M)² + Σ (Q_trans/tol_F)²; when that fails, Levenberg–Marquardt steps
-//! with the Jacobian of Q by finite differences. Converged when |F| ≤ tol_F (0.01 N) and the
-//! two generalised moments' norm ≤ tol_M (1 N·mm); otherwise the step is reported as not
-//! converged with its residual.
+//! **Method** ([`KneeSystem::solve`]): quasi-Newton (Broyden) steps on the scaled residual
+//! r = S Q with a finite-difference Jacobian carried from step to step, capped in size and
+//! accepted when they lower φ = |r|² = Σ (Q_rot/tol_M)² + Σ (Q_trans/tol_F)²; when that
+//! fails, Levenberg–Marquardt steps on a fresh Jacobian. (An analytic Gauss–Newton stiffness
+//! was tried first and dropped: it misses the contact patch's rotational stiffness and took
+//! about twice the evaluations.) Converged when |F| ≤ tol_F (0.01 N) and the two generalised
+//! moments' norm ≤ tol_M (1 N·mm); otherwise the step is reported as not converged with its
+//! residual.
 
 use crate::anatomy::jcs::{self, ClinicalTranslations, JointCoordinates};
-use crate::mechanics::contact::{
-    BodyPoses, Compartment, DepthRate, PatchContact, TibiofemoralContact,
-};
+use crate::mechanics::contact::{BodyPoses, DepthRate, PatchContact, TibiofemoralContact};
 use crate::mechanics::ligament::{self, LigamentParameters, LigamentState};
-use crate::model::{Body, ContactLaw, KneeModel, Side};
+use crate::model::{Body, KneeModel, Side};
 use crate::trajectory::{ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State};
 use crate::{Error, Result, bail};
 use nalgebra::{
-    Isometry3, Matrix3, Matrix5, Matrix6, Point3, SMatrix, Translation3, UnitQuaternion, Vector3,
-    Vector5, Vector6,
+    Isometry3, Matrix5, Point3, SMatrix, Translation3, UnitQuaternion, Vector3, Vector5, Vector6,
 };
 
 /// The five free coordinates: abduction (rad), external rotation (rad), S1, S2, S3 (mm).
@@ -107,8 +105,6 @@ pub struct Evaluation {
     pub poses: BodyPoses,
     /// Generalised forces Q (N·mm per rad for the angles, N for the translations).
     pub generalised: Free,
-    /// K ≈ −∂Q/∂x.
-    pub stiffness: Matrix5<f64>,
     /// Net force on the tibia, N (world).
     pub force_n: Vector3<f64>,
     /// Net moment on the tibia about its origin, N·mm (world).
@@ -131,26 +127,11 @@ pub struct Equilibrium {
     pub residual_moment_nmm: f64,
 }
 
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    v.cross_matrix()
-}
-
-/// The 3×6 map from the tibia's twist (velocity of c, angular velocity) to the velocity of a
-/// point at r from c: v − [r×] ω.
-fn point_map(r: &Vector3<f64>) -> SMatrix<f64, 3, 6> {
-    let mut a = SMatrix::<f64, 3, 6>::zeros();
-    a.fixed_view_mut::<3, 3>(0, 0)
-        .copy_from(&Matrix3::identity());
-    a.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(r)));
-    a
-}
-
-/// Accumulates the wrench on the tibia about c and its stiffness K_w = −∂w/∂(v, ω).
+/// Accumulates the wrench on the tibia: the net force and the moment about c.
 struct WrenchSum {
     c: Point3<f64>,
     force: Vector3<f64>,
     moment: Vector3<f64>,
-    stiffness: Matrix6<f64>,
 }
 
 impl WrenchSum {
@@ -159,32 +140,19 @@ impl WrenchSum {
             c,
             force: Vector3::zeros(),
             moment: Vector3::zeros(),
-            stiffness: Matrix6::zeros(),
         }
     }
 
-    /// A force f at point p whose 3×3 stiffness is k (df = −k dp).
-    fn point_force(&mut self, p: &Point3<f64>, f: &Vector3<f64>, k: &Matrix3<f64>) {
-        let r = p - self.c;
+    /// A force f at point p.
+    fn point_force(&mut self, p: &Point3<f64>, f: &Vector3<f64>) {
         self.force += f;
-        self.moment += r.cross(f);
-        let a = point_map(&r);
-        self.stiffness += a.transpose() * k * a;
-        // The lever r turns with the tibia: dM = (ω × r) × f = [f×][r×] ω.
-        let geometric = skew(f) * skew(&r);
-        let mut block = self.stiffness.fixed_view_mut::<3, 3>(3, 3);
-        block -= geometric;
+        self.moment += (p - self.c).cross(f);
     }
 
-    /// A force and moment fixed in the tibia (follower load): they turn with it.
-    fn follower(&mut self, f: &Vector3<f64>, m: &Vector3<f64>) {
+    /// A force with its moment already taken about c.
+    fn wrench_about_c(&mut self, f: &Vector3<f64>, m: &Vector3<f64>) {
         self.force += f;
         self.moment += m;
-        // d(F) = ω × F = −[F×] ω, likewise for M.
-        let mut top = self.stiffness.fixed_view_mut::<3, 3>(0, 3);
-        top += skew(f);
-        let mut bottom = self.stiffness.fixed_view_mut::<3, 3>(3, 3);
-        bottom += skew(m);
     }
 
     fn wrench(&self) -> Vector6<f64> {
@@ -370,7 +338,7 @@ impl KneeSystem {
             .collect()
     }
 
-    /// Forces, stiffness and energy at `flexion` (rad) and `x`, with `load` on the tibia.
+    /// Forces and energy at `flexion` (rad) and `x`, with `load` on the tibia.
     pub fn evaluate(&mut self, flexion: f64, x: &Free, load: &ExternalLoad) -> Result<Evaluation> {
         if !flexion.is_finite() || !x.iter().all(|v| v.is_finite()) {
             bail!("solver: the joint coordinates are not finite");
@@ -392,76 +360,31 @@ impl KneeSystem {
             let a = poses.femur * l.femur_point_mm;
             let b = poses.tibia * l.tibia_point_mm;
             let s = ligament::straight_ligament(&a, &b, &params)?;
-            sum.point_force(&b, &s.force_on_last_n, &s.stiffness_n_per_mm);
+            sum.point_force(&b, &s.force_on_last_n);
             energy += s.state.energy_nmm;
             states.push(Some(s.state));
         }
 
+        // Both laws' forces and moments about c, as the contact reports them.
         let contact = self.contact.evaluate(&poses, &c, [DepthRate::Static; 2])?;
-        let params = self.contact.parameters().clone();
-        for compartment in [Compartment::Medial, Compartment::Lateral] {
-            let patch = &contact[compartment.index()];
+        for patch in &contact {
             energy += patch.energy_nmm;
-            let Some(cop) = patch.centre_of_pressure_mm else {
-                continue;
-            };
-            match params.law {
-                ContactLaw::Impact => {
-                    let magnitude = patch.force_on_tibia_n.norm();
-                    let n = patch.force_on_tibia_n / magnitude.max(f64::MIN_POSITIVE);
-                    // dF/dδ of F = k δ^p (paper Eq. 4), along the patch normal.
-                    let d = patch.max_penetration_mm;
-                    let slope = params.exponent
-                        * params.stiffness_n_per_mm_p
-                        * d.powf(params.exponent - 1.0);
-                    let k = slope * n * n.transpose();
-                    // The patch force's moment about c is reported exactly by the contact;
-                    // add the force at the centre of pressure with its stiffness.
-                    sum.point_force(&cop, &patch.force_on_tibia_n, &k);
-                }
-                ContactLaw::ElasticFoundation => {
-                    // Per vertex: P_i A_i along its normal, stiffness (K/h) A_i n nᵀ.
-                    let plate = self.contact.plate(compartment);
-                    let k_over_h = crate::mechanics::contact::foundation_modulus_mpa(&params)
-                        / plate.thickness_mm();
-                    let (normals, areas, vertices) = (
-                        plate.vertex_normals(),
-                        plate.vertex_areas_mm2(),
-                        &plate.mesh().vertices,
-                    );
-                    for (i, &d) in patch
-                        .penetration_mm
-                        .iter()
-                        .enumerate()
-                        .filter(|(_, d)| **d > 0.0)
-                    {
-                        let n = -(poses.tibia.rotation * normals[i]);
-                        let stiff = k_over_h * areas[i];
-                        let f = stiff * d * n;
-                        sum.point_force(
-                            &(poses.tibia * vertices[i]),
-                            &f,
-                            &(stiff * n * n.transpose()),
-                        );
-                    }
-                }
-            }
+            sum.wrench_about_c(&patch.force_on_tibia_n, &patch.moment_on_tibia_nmm);
         }
 
         if !load.is_zero() {
             let r = poses.tibia.rotation * self.frames.tibia.rotation;
-            sum.follower(&(r * load.force_n), &(r * load.moment_nmm));
+            // Fixed in the tibial frame (a follower load), moment about the tibial origin c.
+            sum.wrench_about_c(&(r * load.force_n), &(r * load.moment_nmm));
         }
 
         let j = self.twist_jacobian(flexion, x);
         let generalised = j.transpose() * sum.wrench();
-        let stiffness = j.transpose() * sum.stiffness * j;
         Ok(Evaluation {
             flexion,
             free: *x,
             poses,
             generalised,
-            stiffness,
             force_n: sum.force,
             moment_nmm: sum.moment,
             ligaments: states,
