@@ -6,6 +6,7 @@
 
 use std::path::Path;
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -582,7 +583,13 @@ fn a_superseded_solve_is_cancelled() {
     .steps()
     .unwrap();
     let total = steps.len();
-    let mut worker = Worker::solve_steps(knee(), steps, || {});
+    // Counts the events the worker has sent (it wakes after each): states already in the
+    // channel when the cancel comes are not the cancel's failure.
+    let sent = Arc::new(AtomicUsize::new(0));
+    let wakes = sent.clone();
+    let mut worker = Worker::solve_steps(knee(), steps, move || {
+        wakes.fetch_add(1, Ordering::SeqCst);
+    });
     let count = |events: Vec<SourceEvent>, ended: &mut Option<SourceEvent>| {
         let mut n = 0;
         for e in events {
@@ -602,7 +609,7 @@ fn a_superseded_solve_is_cancelled() {
         std::thread::sleep(Duration::from_millis(1));
     }
     worker.cancel();
-    let at_cancel = got;
+    let at_cancel = sent.load(Ordering::SeqCst);
     while !worker.is_finished() {
         got += count(worker.poll(), &mut ended);
         std::thread::sleep(Duration::from_millis(1));
@@ -611,7 +618,7 @@ fn a_superseded_solve_is_cancelled() {
     assert_eq!(ended, Some(SourceEvent::Finished));
     // The step being solved when the cancel came may still arrive, nothing after it.
     assert!(
-        got <= at_cancel + 1,
+        got <= at_cancel + 1 && got < total,
         "{got} states of {total} after a cancel at {at_cancel}"
     );
 }
