@@ -408,6 +408,7 @@ pub fn summary_json(
                 "force_tolerance_n": options.force_tolerance_n,
                 "moment_tolerance_nmm": options.moment_tolerance_nmm,
                 "max_iterations": options.max_iterations,
+                "max_continuation_iterations": options.max_continuation_iterations,
             },
         },
         "solver": stats,

@@ -44,6 +44,9 @@ pub struct SolverOptions {
     /// ... and the generalised moments about the floating and tibial axes at most this, N·mm.
     pub moment_tolerance_nmm: f64,
     pub max_iterations: u32,
+    /// Further iterations of the pseudo-transient continuation a stalled solve falls back to
+    /// ([`KneeSystem::solve`]).
+    pub max_continuation_iterations: u32,
     /// Largest rotation of one Newton step, rad; keeps steps inside the contact's reach.
     pub max_rotation_step_rad: f64,
     /// Largest translation of one Newton step, mm.
@@ -59,6 +62,7 @@ impl Default for SolverOptions {
             force_tolerance_n: 0.01,
             moment_tolerance_nmm: 1.0,
             max_iterations: 40,
+            max_continuation_iterations: 200,
             max_rotation_step_rad: 2f64.to_radians(),
             max_translation_step_mm: 1.0,
             difference_step_mm: 1e-5,
@@ -449,21 +453,9 @@ impl KneeSystem {
             let j = match jacobian {
                 Some(j) => j,
                 None => {
-                    let mut j = Matrix5::zeros();
-                    for k in 0..5 {
-                        let h = if k < 2 {
-                            1e-6
-                        } else {
-                            options.difference_step_mm
-                        };
-                        let mut x = current.free;
-                        x[k] += h;
-                        let e = self.evaluate(flexion, &x, load)?;
-                        evaluations += 1;
-                        j.set_column(k, &((residual(&e) - r0) / h));
-                    }
+                    evaluations += 5;
                     fresh = true;
-                    j
+                    self.difference_jacobian(flexion, &current, load, options, &scale)?
                 }
             };
             // The quasi-Newton step. A rejected trial still tells the secant along it (the
@@ -513,8 +505,16 @@ impl KneeSystem {
                 }
             }
             let Some((step, e)) = accepted else {
-                self.jacobian = Some(j);
-                return Ok(finish(current, false, iterations, evaluations));
+                // A stall: no descent on |r|² from here (a flat region where nothing but the
+                // load acts, or a curved, nearly singular valley). Follow the gradient flow.
+                return self.continuation(
+                    flexion,
+                    current,
+                    load,
+                    options,
+                    j,
+                    (iterations, evaluations),
+                );
             };
             // Broyden's rank-one update: J ← J + (Δr − J s) sᵀ / (sᵀ s).
             let dr = residual(&e) - r0;
@@ -527,6 +527,123 @@ impl KneeSystem {
             fresh = false;
             current = e;
         }
+    }
+
+    /// Pseudo-transient continuation from a stall (Kelley & Keyes 1998, SIAM J. Numer. Anal.
+    /// 35(2); Coffey, Kelley & Keyes 2003): implicit-Euler steps of the gradient flow
+    /// M ẋ = Q(x) — the quasi-static knee moving as if through a viscous fluid towards a
+    /// minimum of its potential energy, which descending on |Q|² need not reach —,
+    /// (λ M − ∂Q/∂x) s = Q, scaled as (λ S M − J) s = r. M = diag(ρ², ρ², 1, 1, 1) weighs a
+    /// rotation like the translation it causes at ρ = 20 mm (about a condyle's radius), so λ
+    /// is a virtual spring in N/mm. The pseudo-time step 1/λ follows switched evolution
+    /// relaxation, λ ← λ |r_new| / |r_old| (Mulder & van Leer 1985): steps grow to Newton's as
+    /// the residual falls, and where the knee is indifferent (∂Q/∂x ≈ 0) they move with the
+    /// load, λ⁻¹ Q, where Newton's are undefined.
+    fn continuation(
+        &mut self,
+        flexion: f64,
+        start: Evaluation,
+        load: &ExternalLoad,
+        options: &SolverOptions,
+        jacobian: Matrix5<f64>,
+        (mut iterations, mut evaluations): (u32, u32),
+    ) -> Result<Equilibrium> {
+        // A condyle's radius (posterior femoral condyles ~20 mm, e.g. Iwaki et al. 2000).
+        const RHO_MM: f64 = 20.0;
+        let (tf, tm) = (options.force_tolerance_n, options.moment_tolerance_nmm);
+        let scale = Free::new(1.0 / tm, 1.0 / tm, 1.0 / tf, 1.0 / tf, 1.0 / tf);
+        let metric = Free::new(RHO_MM * RHO_MM, RHO_MM * RHO_MM, 1.0, 1.0, 1.0);
+        let d = Matrix5::from_diagonal(&metric.component_mul(&scale));
+        let residual = |e: &Evaluation| e.generalised.component_mul(&scale);
+        let q = &start.generalised;
+        // The first pseudo-time step moves about one step limit where nothing resists.
+        let mut lambda = (q.fixed_rows::<3>(2).norm() / options.max_translation_step_mm)
+            .max(q.fixed_rows::<2>(0).norm() / (RHO_MM * RHO_MM * options.max_rotation_step_rad))
+            .max(1e-6);
+        let mut j = jacobian;
+        let mut current = start;
+        let mut best = current.clone();
+        let mut since_fresh = 0;
+        let limit = iterations + options.max_continuation_iterations;
+        let done = |e: &Evaluation| {
+            let (rf, rm) = Self::residuals(e);
+            rf <= tf && rm <= tm
+        };
+        while iterations < limit && !done(&current) {
+            iterations += 1;
+            let r0 = residual(&current);
+            if since_fresh >= 8 {
+                j = self.difference_jacobian(flexion, &current, load, options, &scale)?;
+                evaluations += 5;
+                since_fresh = 0;
+            }
+            since_fresh += 1;
+            let Some(step) = (d * lambda - j)
+                .lu()
+                .solve(&r0)
+                .filter(|s| s.iter().all(|v| v.is_finite()))
+            else {
+                lambda *= 10.0;
+                continue;
+            };
+            let step = self.capped(step, options);
+            let e = self.evaluate(flexion, &(current.free + step), load)?;
+            evaluations += 1;
+            let r1 = residual(&e);
+            let ss = step.norm_squared();
+            if ss > 0.0 {
+                j += (r1 - r0 - j * step) * step.transpose() / ss;
+            }
+            let growth = r1.norm() / r0.norm().max(f64::MIN_POSITIVE);
+            if growth > 100.0 {
+                // A blow-up (deep into the contact): a shorter pseudo-time step, a fresh J.
+                lambda *= 10.0;
+                since_fresh = 8;
+                continue;
+            }
+            lambda *= growth.clamp(0.1, 10.0);
+            current = e;
+            if residual(&current).norm_squared() < residual(&best).norm_squared() {
+                best = current.clone();
+            }
+        }
+        let converged = done(&current);
+        let result = if converged { current } else { best };
+        self.jacobian = Some(j);
+        let (rf, rm) = Self::residuals(&result);
+        Ok(Equilibrium {
+            evaluation: result,
+            converged,
+            iterations,
+            evaluations,
+            residual_force_n: rf,
+            residual_moment_nmm: rm,
+        })
+    }
+
+    /// The Jacobian of the scaled residual `scale ∘ Q` at `at` by forward differences.
+    fn difference_jacobian(
+        &mut self,
+        flexion: f64,
+        at: &Evaluation,
+        load: &ExternalLoad,
+        options: &SolverOptions,
+        scale: &Free,
+    ) -> Result<Matrix5<f64>> {
+        let r0 = at.generalised.component_mul(scale);
+        let mut j = Matrix5::zeros();
+        for k in 0..5 {
+            let h = if k < 2 {
+                1e-6
+            } else {
+                options.difference_step_mm
+            };
+            let mut x = at.free;
+            x[k] += h;
+            let e = self.evaluate(flexion, &x, load)?;
+            j.set_column(k, &((e.generalised.component_mul(scale) - r0) / h));
+        }
+        Ok(j)
     }
 
     /// `step` shrunk (as a whole, keeping its direction) to the step limits.
