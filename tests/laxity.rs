@@ -274,6 +274,13 @@ fn removing_a_cruciate_raises_the_drawer_it_restrains_at_30_degrees() {
         pcl_p.converged && pcl_p.laxity - intact_p.laxity > 3.0,
         "{pcl_p:?}"
     );
+    // ... and removing the ACL barely changes the posterior drawer (the PCL holds it). Without
+    // the ACL the unloaded tibia is nearly indifferent in AP; the solver must still get there.
+    let acl_p = result(&acl, "drawer", 30.0, "posterior");
+    assert!(
+        acl_p.converged && (acl_p.laxity - intact_p.laxity).abs() < 2.0,
+        "{intact_p:?} {acl_p:?}"
+    );
     // The solver's limits are reported, not hidden: a step that did not converge says so and
     // keeps its residual.
     for s in acl
