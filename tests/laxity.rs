@@ -208,10 +208,9 @@ fn force_displacement_curves_rise_monotonically_and_return_to_the_unloaded_state
     print_results("intact", sim);
     assert_eq!(sim.curves.len(), 6);
     let states = &sim.simulation.trajectory.states;
-    // Two or three steps of the rotation at 90° stall a little above the tolerance (the
-    // tibia swings 30° there): they are marked, and the curve is judged on the others.
+    // Every step converges (the tibia swings 30° in the rotation at 90°).
     let failed = &sim.simulation.statistics.not_converged;
-    assert!(failed.len() <= 3, "{failed:?}");
+    assert!(failed.is_empty(), "{failed:?}");
     for c in &sim.curves {
         assert!(c.reference_converged);
         for sign in [1.0, -1.0] {

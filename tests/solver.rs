@@ -86,9 +86,10 @@ fn steps_converge_below_the_documented_tolerances_or_say_they_did_not() {
         failed += usize::from(!s.converged);
     }
     assert_eq!(failed, sim.statistics.not_converged.len());
-    // Mid-flexion, where every ligament is nearly slack and the contact carries ~1 N over a
-    // few vertices, a step may stall just above tolerance; it must stay rare.
-    assert!(failed <= 2, "{failed} of 113 steps did not converge");
+    // Mid-flexion every ligament is nearly slack and the contact carries ~1 N over a few
+    // vertices (a flat valley where descent on |Q|² stalled before the continuation
+    // fallback): every step still converges.
+    assert_eq!(failed, 0, "{failed} of 113 steps did not converge");
 }
 
 #[test]

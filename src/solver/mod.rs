@@ -16,12 +16,15 @@
 //!
 //! **Method** ([`KneeSystem::solve`]): quasi-Newton (Broyden) steps on the scaled residual
 //! r = S Q with a finite-difference Jacobian carried from step to step, capped in size and
-//! accepted when they lower φ = |r|² = Σ (Q_rot/tol_M)² + Σ (Q_trans/tol_F)²; when that
-//! fails, Levenberg–Marquardt steps on a fresh Jacobian. (An analytic Gauss–Newton stiffness
-//! was tried first and dropped: it misses the contact patch's rotational stiffness and took
-//! about twice the evaluations.) Converged when |F| ≤ tol_F (0.01 N) and the two generalised
-//! moments' norm ≤ tol_M (1 N·mm); otherwise the step is reported as not converged with its
-//! residual.
+//! accepted when they lower φ = |r|² = Σ (Q_rot/tol_M)² + Σ (Q_trans/tol_F)²; when a step on
+//! a fresh Jacobian fails too, pseudo-transient continuation: implicit-Euler steps of the
+//! gradient flow, which reach the minimum of the potential energy where descending on φ
+//! stalls (flat regions where only the load acts, curved nearly singular valleys; a
+//! Levenberg–Marquardt fallback on φ was tried first and stalled there, at about three times
+//! the evaluations). (An analytic Gauss–Newton stiffness was tried too and dropped: it misses
+//! the contact patch's rotational stiffness and took about twice the evaluations.) Converged
+//! when |F| ≤ tol_F (0.01 N) and the two generalised moments' norm ≤ tol_M (1 N·mm);
+//! otherwise the step is reported as not converged with its residual.
 
 use crate::anatomy::jcs::{self, ClinicalTranslations, JointCoordinates};
 use crate::mechanics::contact::{BodyPoses, DepthRate, PatchContact, TibiofemoralContact};
@@ -409,8 +412,9 @@ impl KneeSystem {
     /// differences and then kept up to date by Broyden's update (Broyden 1965; Nocedal &
     /// Wright 2006, §11.1), so that a warm-started step costs one evaluation per iteration.
     /// J is carried over from the previous solve (it changes slowly along a protocol). A step
-    /// that does not lower φ = |r|² triggers a fresh J and then Levenberg–Marquardt steps
-    /// (Marquardt 1963), which descend on φ whatever the contact does.
+    /// that does not lower φ = |r|² triggers a fresh J; when a step on that fails too, the
+    /// solve continues by pseudo-transient continuation ([`KneeSystem::continuation`]), which
+    /// needs no descent on φ.
     pub fn solve(
         &mut self,
         flexion: f64,
@@ -463,7 +467,7 @@ impl KneeSystem {
             // updated with it and the step retried before falling back.
             let mut accepted = None;
             let mut j = j;
-            for _ in 0..3 {
+            for _ in 0..2 {
                 let Some(step) = j
                     .lu()
                     .solve(&(-r0))
@@ -485,24 +489,6 @@ impl KneeSystem {
                 jacobian = None;
                 iterations -= 1;
                 continue;
-            }
-            if accepted.is_none() {
-                let jtj = j.transpose() * j;
-                let g = j.transpose() * r0;
-                let diag = Matrix5::from_diagonal(&jtj.diagonal().map(|d| d.max(1e-12)));
-                let mut damping = 1e-3;
-                for _ in 0..10 {
-                    if let Some(step) = (jtj + diag * damping).lu().solve(&(-g)) {
-                        let step = self.capped(step, options);
-                        let e = self.evaluate(flexion, &(current.free + step), load)?;
-                        evaluations += 1;
-                        if residual(&e).norm_squared() < phi {
-                            accepted = Some((step, e));
-                            break;
-                        }
-                    }
-                    damping *= 10.0;
-                }
             }
             let Some((step, e)) = accepted else {
                 // A stall: no descent on |r|² from here (a flat region where nothing but the
@@ -534,8 +520,9 @@ impl KneeSystem {
     /// M ẋ = Q(x) — the quasi-static knee moving as if through a viscous fluid towards a
     /// minimum of its potential energy, which descending on |Q|² need not reach —,
     /// (λ M − ∂Q/∂x) s = Q, scaled as (λ S M − J) s = r. M = diag(ρ², ρ², 1, 1, 1) weighs a
-    /// rotation like the translation it causes at ρ = 20 mm (about a condyle's radius), so λ
-    /// is a virtual spring in N/mm. The pseudo-time step 1/λ follows switched evolution
+    /// rotation like the translation it causes at ρ, the ratio of the step limits (1 mm /
+    /// 2° = 29 mm by default, about a femoral condyle's radius: no length constant of its
+    /// own), so λ is a virtual spring in N/mm. The pseudo-time step 1/λ follows switched evolution
     /// relaxation, λ ← λ |r_new| / |r_old| (Mulder & van Leer 1985): steps grow to Newton's as
     /// the residual falls, and where the knee is indifferent (∂Q/∂x ≈ 0) they move with the
     /// load, λ⁻¹ Q, where Newton's are undefined.
@@ -548,18 +535,17 @@ impl KneeSystem {
         jacobian: Matrix5<f64>,
         (mut iterations, mut evaluations): (u32, u32),
     ) -> Result<Equilibrium> {
-        // A condyle's radius (posterior femoral condyles ~20 mm, e.g. Iwaki et al. 2000).
-        const RHO_MM: f64 = 20.0;
+        let rho_mm = options.max_translation_step_mm / options.max_rotation_step_rad;
         let (tf, tm) = (options.force_tolerance_n, options.moment_tolerance_nmm);
         let scale = Free::new(1.0 / tm, 1.0 / tm, 1.0 / tf, 1.0 / tf, 1.0 / tf);
-        let metric = Free::new(RHO_MM * RHO_MM, RHO_MM * RHO_MM, 1.0, 1.0, 1.0);
+        let metric = Free::new(rho_mm * rho_mm, rho_mm * rho_mm, 1.0, 1.0, 1.0);
         let d = Matrix5::from_diagonal(&metric.component_mul(&scale));
         let residual = |e: &Evaluation| e.generalised.component_mul(&scale);
         let q = &start.generalised;
         // The first pseudo-time step moves about one step limit where nothing resists.
         let mut lambda = (q.fixed_rows::<3>(2).norm() / options.max_translation_step_mm)
-            .max(q.fixed_rows::<2>(0).norm() / (RHO_MM * RHO_MM * options.max_rotation_step_rad))
-            .max(1e-6);
+            .max(q.fixed_rows::<2>(0).norm() / (rho_mm * rho_mm * options.max_rotation_step_rad))
+            .max(f64::MIN_POSITIVE);
         let mut j = jacobian;
         let mut current = start;
         let mut best = current.clone();
@@ -572,6 +558,9 @@ impl KneeSystem {
         while iterations < limit && !done(&current) {
             iterations += 1;
             let r0 = residual(&current);
+            // Broyden keeps J current along the path; a fresh one now and then guards
+            // against its drift (every 8 steps: fewest evaluations over the passive protocol
+            // and the laxity tests, measured against 4 and 16).
             if since_fresh >= 8 {
                 j = self.difference_jacobian(flexion, &current, load, options, &scale)?;
                 evaluations += 5;
