@@ -319,8 +319,8 @@ fn weakening_the_mcl_opens_the_knee_more_in_valgus() {
     assert!(a.converged && b.converged);
     assert!(b.laxity > a.laxity + 0.3, "{a:?} {b:?}");
     assert!(total(&mcl, 0.0) > total(intact(), 0.0) + 0.3);
-    // At 30°, at the largest valgus moment the sprained knee converged at, its tibia stands
-    // in more valgus than the intact one under the same moment.
+    // At 30° the whole ramp to 10 N·m converges; there the sprained tibia stands in more
+    // valgus than the intact one, and its laxity is larger.
     let curve = |sim: &LaxitySimulation| {
         sim.curves
             .iter()
@@ -340,7 +340,15 @@ fn weakening_the_mcl_opens_the_knee_more_in_valgus() {
         position_at(&cm, 1.0, peak).unwrap(),
     );
     println!("abduction at {peak} N·mm valgus, 30°: intact {pi:.2}°, MCL sprain {pm:.2}°");
-    assert!(peak >= 2000.0 && pm > pi + 0.5, "{peak}: {pi} {pm}");
+    assert!(peak == 10000.0 && pm > pi + 0.5, "{peak}: {pi} {pm}");
+    let (a30, b30) = (
+        result(intact(), "varus-valgus", 30.0, "valgus"),
+        result(&mcl, "varus-valgus", 30.0, "valgus"),
+    );
+    assert!(
+        a30.converged && b30.converged && b30.laxity > a30.laxity + 1.0,
+        "{a30:?} {b30:?}"
+    );
 }
 
 #[test]
