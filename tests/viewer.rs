@@ -25,7 +25,7 @@ use kneesim::trajectory::ModelFrames;
 use kneesim::trajectory::{ExternalLoad, Trajectory};
 use kneesim::ui::exports::{CSV_DIR, FRAMES_DIR, UI_PNG, VIEW_PNG};
 use kneesim::ui::headless::render_state;
-use kneesim::ui::live::free_coordinates;
+use kneesim::ui::live::{free_coordinates, free_of};
 use kneesim::ui::source::{SourceEvent, Worker, state_at_flexion};
 use kneesim::ui::{StateSource, ViewerApp};
 
@@ -810,6 +810,77 @@ fn export_buttons_write_their_files() {
     assert!(
         message.starts_with("CSV files: ") && !message.contains('\n'),
         "{message}"
+    );
+}
+
+#[test]
+fn csv_export_of_prescribed_flexion_reads_back() {
+    // Prescribed flexion 0–120° at 1°: rigid kinematics, no solver.
+    let mut harness = viewer();
+    let dir = tempfile::tempdir().unwrap();
+    harness.state_mut().export_dir = dir.path().display().to_string();
+    harness.get_by_label("CSV files").click();
+    let (_, message) = wait_for_task(&mut harness, "CSV files");
+    assert!(message.contains("written to"), "{message}");
+    let out = dir.path().join(CSV_DIR);
+    let written = Trajectory::read_dir(&out).unwrap();
+    let shown = &harness.state().state.trajectory;
+    assert_eq!(written.ligaments, shown.ligaments);
+    assert_eq!(written.states.len(), 121);
+    let aacl = shown.ligament_index("aACL").unwrap();
+    for (i, (w, s)) in written.states.iter().zip(&shown.states).enumerate() {
+        assert!(
+            (w.flexion_deg() - i as f64).abs() < 1e-9,
+            "{}",
+            w.flexion_deg()
+        );
+        // Full precision: the force read back is the one shown.
+        assert_eq!(w.ligaments[aacl].force_n, s.ligaments[aacl].force_n);
+        assert!(!w.converged && w.iterations == 0, "step {i} claims a solve");
+    }
+    assert!(written.states[20].ligaments[aacl].force_n > 20.0);
+    // The residual is the solver's out-of-balance at the prescribed pose: the same knee's
+    // equations, slack lengths from the 0° pose (paper Eq. 3), evaluated independently here
+    // along the same poses in the same order (the contact warm-starts from the last pose).
+    let mut system = KneeSystem::new(&knee()).unwrap();
+    let mri = system.mri_coordinates();
+    system.set_slack_lengths(0.0, &free_of(&mri)).unwrap();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+    for w in &written.states {
+        let e = system
+            .evaluate(
+                w.coordinates.flexion,
+                &free_coordinates(w),
+                &ExternalLoad::default(),
+            )
+            .unwrap();
+        let (force_n, moment_nmm) = KneeSystem::residuals(&e);
+        let at = w.flexion_deg();
+        assert!(
+            close(w.residual_force_n, force_n),
+            "{at}°: {} vs {force_n} N",
+            w.residual_force_n
+        );
+        assert!(close(w.residual_moment_nmm, moment_nmm), "{at}°");
+        let solver_aacl = e.ligaments[aacl].unwrap().force_n;
+        assert!(close(w.ligaments[aacl].force_n, solver_aacl), "{at}°");
+    }
+    // Not an equilibrium, and it says so.
+    let tolerance = SolverOptions::default().force_tolerance_n;
+    assert!(written.states[60].residual_force_n > 10.0 * tolerance);
+    // `kneesim plot` reads the export, and declines in one line naming the file: no state
+    // of it is an equilibrium (plots show converged states only).
+    let plotted = Command::new(env!("CARGO_BIN_EXE_kneesim"))
+        .arg("plot")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&plotted.stderr);
+    assert_eq!(plotted.status.code(), Some(1), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.contains("kinematics.csv") && stderr.contains("no converged"),
+        "{stderr}"
     );
 }
 

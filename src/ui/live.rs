@@ -9,6 +9,7 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::time::Instant;
 
+use crate::anatomy::jcs::JointCoordinates;
 use crate::model::KneeModel;
 use crate::solver::{Free, KneeSystem, SolverOptions};
 use crate::trajectory::{ExternalLoad, State};
@@ -35,7 +36,11 @@ pub struct LiveAnswer {
 /// The five free coordinates of a state (abduction, external rotation in rad; S1–S3 in mm),
 /// the solver's unknowns ([`crate::solver::Free`]).
 pub fn free_coordinates(state: &State) -> Free {
-    let c = &state.coordinates;
+    free_of(&state.coordinates)
+}
+
+/// The five free coordinates of joint coordinates (everything but the flexion).
+pub fn free_of(c: &JointCoordinates) -> Free {
     Free::new(c.abduction, c.external_rotation, c.s1_mm, c.s2_mm, c.s3_mm)
 }
 

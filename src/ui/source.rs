@@ -1,14 +1,15 @@
 //! Where the viewer's states come from, and the worker thread that produces them.
 //!
-//! The states are the simulation's own ([`crate::trajectory::State`]). Until the
-//! equilibrium solver lands they come from [`PrescribedFlexion`]: the tibia placed at each
-//! commanded flexion by the Grood & Suntay inverse ([`tibia_body_pose`]), the other five joint
-//! coordinates held at their MRI values, with the ligament law and the contact law evaluated
-//! at that pose (not an equilibrium: `converged` is false).
+//! The states are the simulation's own ([`crate::trajectory::State`]): a protocol solved to
+//! equilibrium step by step ([`Worker::solve_steps`]), or [`PrescribedFlexion`] — the tibia
+//! placed at each commanded flexion by the Grood & Suntay inverse ([`tibia_body_pose`]), the
+//! other five joint coordinates held at their MRI values, with the ligament law and the
+//! contact law evaluated at that pose (rigid kinematics, not an equilibrium: `converged` is
+//! false and the residual is what the pose leaves unbalanced).
 //!
-//! Whatever computes states (prescribed kinematics now, the solver later) runs behind one
-//! small interface, a [`Worker`]: a thread that sends [`SourceEvent`]s over a channel, one
-//! state at a time, so the UI shows each as soon as it exists and never waits.
+//! Whatever computes states runs behind one small interface, a [`Worker`]: a thread that
+//! sends [`SourceEvent`]s over a channel, one state at a time, so the UI shows each as soon
+//! as it exists and never waits.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,6 +18,7 @@ use std::thread::JoinHandle;
 
 use nalgebra::{Isometry3, Point3};
 
+use super::live::free_of;
 use crate::Result;
 use crate::analysis::kinematics_csv::Phase;
 use crate::anatomy::frames::BoneFrame;
@@ -130,14 +132,18 @@ fn interpolate(a: &State, b: &State, t: f64) -> State {
 }
 
 /// States of prescribed passive flexion: the femur fixed at its MRI pose, the tibia placed by
-/// the joint coordinates of the MRI pose with the flexion replaced (no equilibrium: the
-/// stand-in until the solver lands), ligaments and contact evaluated there.
+/// the joint coordinates of the MRI pose with the flexion replaced (rigid kinematics, no
+/// equilibrium), ligaments and contact evaluated there.
 pub struct PrescribedFlexion {
     side: Side,
     frames: ModelFrames,
     mri_coordinates: JointCoordinates,
     ligaments: Vec<PrescribedLigament>,
     contact: TibiofemoralContact,
+    /// The solver's equations of the same knee with the same slack lengths (both from the
+    /// 0° pose, paper Eq. 3): a prescribed pose's residual is the solver's out-of-balance
+    /// there, so that `kinematics.csv` means the same whatever made the states.
+    system: KneeSystem,
 }
 
 /// A model ligament's path (body, MRI-pose point) and its law, `None` when the ligament is
@@ -157,7 +163,11 @@ impl PrescribedFlexion {
             mri_coordinates,
             ligaments: Vec::new(),
             contact: TibiofemoralContact::from_model(model)?,
+            system: KneeSystem::new(model)?,
         };
+        source
+            .system
+            .set_slack_lengths(0.0, &free_of(&mri_coordinates))?;
         let extension = source.poses_at(0.0);
         for ligament in &model.file.ligaments {
             let path: Vec<_> = ligament
@@ -244,6 +254,13 @@ impl PrescribedFlexion {
                 .map(|&d| d as f32)
                 .collect()
         });
+        // The generalised forces the prescribed pose leaves unbalanced (no external load).
+        let unbalanced = self.system.evaluate(
+            coordinates.flexion,
+            &free_of(&coordinates),
+            &ExternalLoad::default(),
+        )?;
+        let (residual_force_n, residual_moment_nmm) = KneeSystem::residuals(&unbalanced);
         Ok(State {
             step,
             cycle: 1,
@@ -256,11 +273,11 @@ impl PrescribedFlexion {
             contact,
             penetration_mm: Some(penetration),
             load: ExternalLoad::default(),
-            // Prescribed, not solved: no equilibrium, no residual.
+            // Prescribed, not solved: no equilibrium, no iterations.
             converged: false,
             iterations: 0,
-            residual_force_n: f64::NAN,
-            residual_moment_nmm: f64::NAN,
+            residual_force_n,
+            residual_moment_nmm,
         })
     }
 }
