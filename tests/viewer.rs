@@ -18,6 +18,7 @@ use image::RgbaImage;
 use kneesim::anatomy::jcs::joint_coordinates;
 use kneesim::model::KneeModel;
 use kneesim::protocol::PassiveFlexion;
+use kneesim::protocol::laxity::{ClinicalProtocol, DEFAULT_STEPS_PER_RAMP, DRAWER_FORCE_N};
 use kneesim::render::scene::{bodies, isometry_to_transform};
 use kneesim::render::{Camera, Colormap, Scene, View};
 use kneesim::solver::{KneeSystem, SolverOptions};
@@ -27,7 +28,7 @@ use kneesim::ui::exports::{CSV_DIR, FRAMES_DIR, UI_PNG, VIEW_PNG};
 use kneesim::ui::headless::render_state;
 use kneesim::ui::live::{free_coordinates, free_of};
 use kneesim::ui::source::{SourceEvent, Worker, state_at_flexion};
-use kneesim::ui::{StateSource, ViewerApp};
+use kneesim::ui::{ProtocolChoice, StateSource, ViewerApp};
 
 /// The UI size of every test, points (= pixels).
 const SIZE: [f32; 2] = [1280.0, 800.0];
@@ -482,7 +483,10 @@ fn window_screenshot_under_xvfb() {
 fn live_solve_between_steps_is_a_converged_equilibrium() {
     // Steps every 5°: 37.3° lies between the states at 35° and 40°.
     let mut harness = viewer_of(short_flexion(60.0, 5.0), true);
-    assert!(!harness.state().state.at_computed_state() || harness.state().state.flexion_deg == 0.0);
+    // The view starts on the last solved state (the cycle's end at 0°): nothing to solve.
+    assert!(harness.state().state.at_computed_state());
+    assert!(harness.state().state.flexion_deg.abs() < 1e-6);
+    assert!(!harness.state().live_solve_pending());
     harness
         .get_by_role_and_label(Role::Slider, "flexion (°)")
         .set_value_accesskit(37.3);
@@ -885,6 +889,126 @@ fn csv_export_of_prescribed_flexion_reads_back() {
 }
 
 #[test]
+fn step_slider_walks_a_laxity_ramp_at_fixed_flexion() {
+    let drawer = StateSource::Solver(ProtocolChoice::Clinical(ClinicalProtocol::Drawer));
+    let mut harness = viewer_of(drawer, true);
+    harness.run();
+    let trajectory = harness.state().state.trajectory.clone();
+    // The unloaded approach flexes to 30°, then the anterior load ramps there in ten steps.
+    let first = trajectory
+        .states
+        .iter()
+        .position(|s| !s.load.is_zero())
+        .unwrap();
+    let unloaded = &trajectory.states[first - 1];
+    assert!((unloaded.flexion_deg() - 30.0).abs() < 1e-9);
+    let k = first + 4; // the fifth load step: half the peak
+    let at_k = &trajectory.states[k];
+    assert_eq!(
+        at_k.flexion_deg(),
+        unloaded.flexion_deg(),
+        "the flexion is held"
+    );
+    harness
+        .get_by_role_and_label(Role::Slider, "step")
+        .set_value_accesskit(k as f64);
+    harness.run();
+    assert_eq!(harness.state().state.step, Some(k));
+    // 134 N × 5/10.
+    let half = DRAWER_FORCE_N * 5.0 / f64::from(DEFAULT_STEPS_PER_RAMP);
+    assert!((at_k.load.force_n.y - half).abs() < 1e-9, "{:?}", at_k.load);
+    harness.get_by_label(&format!("load: anterior {half:.1} N"));
+    harness.get_by_label("flexion 30.0°");
+    // The tibia drawn is the solved state at step k, pulled forward of the unloaded 30° pose
+    // (the pose the flexion scrub shows at 30°).
+    let frames = ModelFrames::of(&knee()).unwrap();
+    let tibia_of =
+        |s: &kneesim::trajectory::State| isometry_to_transform(&s.body_poses(&frames).tibia);
+    let drawn = harness.state().state.frame_state().transform(bodies::TIBIA);
+    let expected = tibia_of(at_k);
+    for (c, e) in drawn.iter().flatten().zip(expected.iter().flatten()) {
+        assert!((c - e).abs() < 1e-4, "{drawn:?} vs {expected:?}");
+    }
+    let drawer_mm = at_k.coordinates.s2_mm - unloaded.coordinates.s2_mm;
+    eprintln!("anterior drawer at {half} N, 30°: {drawer_mm:.2} mm");
+    assert!(drawer_mm > 0.2, "{drawer_mm} mm");
+    let scrubbed = tibia_of(&state_at_flexion(&trajectory, 30.0).unwrap());
+    let moved = (0..3)
+        .map(|r| (drawn[3][r] - scrubbed[3][r]).powi(2))
+        .sum::<f32>()
+        .sqrt();
+    assert!(
+        moved > 0.2,
+        "the tibia is where the flexion scrub puts it ({moved} mm)"
+    );
+    harness.snapshot("viewer_drawer_step");
+
+    // The arrow keys step through the states now: 6/10 of the peak.
+    harness.key_press(egui::Key::ArrowRight);
+    harness.run();
+    assert_eq!(harness.state().state.step, Some(k + 1));
+    harness.get_by_label(&format!("load: anterior {:.1} N", DRAWER_FORCE_N * 0.6));
+
+    // Play runs through the steps: one a frame at 30 steps/s, four frames to the peak.
+    harness.state_mut().state.playback.speed_steps_per_s = 30.0;
+    harness.get_by_label("Play").click();
+    harness.step();
+    assert!(harness.state().state.playback.playing);
+    harness.run_steps(4);
+    assert_eq!(harness.state().state.step, Some(k + 5));
+    harness.get_by_label(&format!("load: anterior {DRAWER_FORCE_N:.1} N"));
+    harness.key_press(egui::Key::Space);
+    harness.step();
+    assert!(!harness.state().state.playback.playing);
+}
+
+#[test]
+fn load_readout_names_the_clinical_direction_on_either_side() {
+    use kneesim::model::Side;
+    use kneesim::protocol::laxity::ClinicalLoad;
+    use kneesim::ui::state::load_label;
+    // A valgus moment is −m_y on a right knee and +m_y on a left one (ClinicalLoad docs):
+    // the readout says valgus on both.
+    for side in [Side::Right, Side::Left] {
+        let load = ClinicalLoad {
+            valgus_nmm: 5_000.0,
+            anterior_n: -20.0,
+            ..Default::default()
+        }
+        .to_external(side);
+        assert_eq!(
+            load_label(&load, side),
+            "posterior 20.0 N, valgus 5.00 N·m",
+            "{side:?}"
+        );
+    }
+    assert_eq!(load_label(&ExternalLoad::default(), Side::Right), "none");
+}
+
+#[test]
+fn step_playback_loops_over_the_states() {
+    let mut harness = viewer();
+    let last = harness.state().state.trajectory.states.len() - 1;
+    let state = &mut harness.state_mut().state;
+    state.set_step(last - 1);
+    state.playback.speed_steps_per_s = 20.0;
+    state.toggle_play();
+    // 0.1 s at 20 steps/s: two steps, past the last state and round to the first.
+    state.advance(0.1);
+    assert_eq!(state.step, Some(0));
+    assert_eq!(state.flexion_deg, 0.0);
+    state.playback.looping = false;
+    state.set_step(last - 1);
+    state.advance(0.1);
+    assert_eq!(state.step, Some(last), "stops at the end");
+    assert!(!state.playback.playing);
+    // Moving the flexion leaves the steps.
+    state.set_flexion_deg(12.5);
+    assert_eq!(state.step, None);
+    assert!((state.current().unwrap().flexion_deg() - 12.5).abs() < 1e-9);
+}
+
+#[test]
 fn opening_a_model_directory_replaces_the_knee() {
     let mut harness = viewer();
     let dir = tempfile::tempdir().unwrap();
@@ -999,6 +1123,15 @@ fn laxity_protocol_and_scenario_file_from_the_menus() {
         loaded.flexion_deg()
     );
     assert!(loaded.load.force_n.norm() > 1.0, "{:?}", loaded.load);
+    // While the states stream in, the view shows the newest exactly (the load ramp holds the
+    // flexion: at 30° the flexion scrub would show the unloaded approach).
+    let app = harness.state();
+    let newest = app.state.trajectory.states.len() - 1;
+    assert_eq!(app.state.step, Some(newest));
+    assert_eq!(
+        app.state.current().unwrap().load,
+        app.state.trajectory.states[newest].load
+    );
 
     // A scenario file: sMCL ruptured; loading it re-solves (cancelling the drawer).
     let dir = tempfile::tempdir().unwrap();

@@ -15,7 +15,7 @@ use super::choice::{ProtocolChoice, Scenario};
 use super::exports::{self, ExportInput};
 use super::live::{LiveRequest, LiveSolver, free_coordinates};
 use super::source::{SourceEvent, Worker, dependent_motions, flexion_steps_deg};
-use super::state::{HeatmapQuantity, LIGAMENT_GROUPS, ViewerState};
+use super::state::{HeatmapQuantity, LIGAMENT_GROUPS, ViewerState, load_label};
 use super::task::Task;
 use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
@@ -92,6 +92,9 @@ pub struct ViewerApp {
     adapter_name: String,
     /// Flexion to show once every state is in (`--flexion`).
     initial_flexion_deg: Option<f64>,
+    /// Step to show once every state is in (the step shown before a re-solve), over the
+    /// flexion.
+    initial_step: Option<usize>,
     /// Where the 3D view was last drawn, points, and its size in pixels.
     scene_rect: Option<egui::Rect>,
     scene_size_px: [u32; 2],
@@ -151,6 +154,7 @@ impl ViewerApp {
             view_error: None,
             adapter_name,
             initial_flexion_deg: None,
+            initial_step: None,
             scene_rect: None,
             scene_size_px: [1280, 720],
             computed: None,
@@ -178,6 +182,7 @@ impl ViewerApp {
         self.worker = None;
         self.computed = None;
         self.state.trajectory.states.clear();
+        self.state.step = None;
         self.state.live = None;
         match source {
             StateSource::Trajectory(trajectory) => {
@@ -252,6 +257,7 @@ impl ViewerApp {
         };
         self.worker = None; // cancels the superseded solve
         self.state.trajectory.states.clear();
+        self.state.step = None;
         self.state.computing = true;
         self.state.follow_newest = true;
         self.state.error = None;
@@ -270,7 +276,7 @@ impl ViewerApp {
             return;
         };
         *choice = Some(in_mechanics);
-        self.initial_flexion_deg = Some(self.state.flexion_deg);
+        self.return_after_solve(true);
         self.start_worker();
     }
 
@@ -281,10 +287,18 @@ impl ViewerApp {
             self.state.error = Some("a loaded simulation is fixed".into());
             return;
         }
+        let same_protocol = self.protocol().is_some_and(|p| p.same_kind(&protocol));
         self.scenario = scenario;
         self.computed = Some(StateSource::Solver(protocol));
-        self.initial_flexion_deg = Some(self.state.flexion_deg);
+        self.return_after_solve(same_protocol);
         self.start_worker();
+    }
+
+    /// Once the re-solve is in, show the flexion shown now, or the step shown now when the
+    /// steps mean the same (the same protocol).
+    fn return_after_solve(&mut self, same_steps: bool) {
+        self.initial_flexion_deg = Some(self.state.flexion_deg);
+        self.initial_step = self.state.step.filter(|_| same_steps);
     }
 
     /// The protocol being shown, `None` for a loaded trajectory or prescribed kinematics.
@@ -299,6 +313,7 @@ impl ViewerApp {
     pub fn with_flexion_deg(mut self, flexion_deg: f64) -> ViewerApp {
         if self.worker.is_some() {
             self.initial_flexion_deg = Some(flexion_deg);
+            self.initial_step = None;
         } else {
             self.state.set_flexion_deg(flexion_deg);
         }
@@ -313,7 +328,10 @@ impl ViewerApp {
                     SourceEvent::State(s) => self.state.push_state(*s),
                     SourceEvent::Finished => {
                         self.state.computing = false;
-                        if let Some(flexion) = self.initial_flexion_deg.take() {
+                        let flexion = self.initial_flexion_deg.take();
+                        if let Some(step) = self.initial_step.take() {
+                            self.state.set_step(step);
+                        } else if let Some(flexion) = flexion {
                             self.state.set_flexion_deg(flexion);
                         }
                     }
@@ -513,9 +531,14 @@ impl ViewerApp {
                 state.toggle_play();
             }
             ui.checkbox(&mut state.playback.looping, "Loop");
+            // Playback runs through the steps while a step is shown, else through the flexion.
+            let (speed, text) = match state.step {
+                Some(_) => (&mut state.playback.speed_steps_per_s, "speed (steps/s)"),
+                None => (&mut state.playback.speed_deg_per_s, "speed (°/s)"),
+            };
             ui.add(
-                egui::Slider::new(&mut state.playback.speed_deg_per_s, 1.0..=90.0)
-                    .text("speed (°/s)")
+                egui::Slider::new(speed, 1.0..=90.0)
+                    .text(text)
                     .max_decimals(0),
             );
             ui.separator();
@@ -525,12 +548,39 @@ impl ViewerApp {
                 hi > lo,
                 egui::Slider::new(&mut flexion, lo..=hi)
                     .text("flexion (°)")
-                    .max_decimals(1),
+                    .max_decimals(1)
+                    // Clamping every frame would round a shown 29.999…° to 30.0 and count
+                    // that as the user's move (ending a step or the following).
+                    .clamping(egui::SliderClamping::Edits),
             );
             if slider.changed() {
                 state.set_flexion_deg(flexion);
             }
             ui.label(format!("flexion {:.1}°", state.flexion_deg));
+        });
+        ui.horizontal(|ui| {
+            // Every computed state in order: a laxity test's load ramp at its fixed flexion.
+            let last = state.trajectory.states.len().saturating_sub(1);
+            let mut step = state.nearest_step().unwrap_or(0);
+            let slider = ui.add_enabled(
+                last > 0,
+                egui::Slider::new(&mut step, 0..=last).text("step"),
+            );
+            if slider.changed() {
+                state.set_step(step);
+            }
+            if let Some(shown) = state.step.and_then(|i| state.trajectory.states.get(i)) {
+                ui.label(format!(
+                    "step {} · cycle {} · {}",
+                    shown.step,
+                    shown.cycle,
+                    shown.phase.name()
+                ));
+                ui.label(format!(
+                    "load: {}",
+                    load_label(&shown.load, state.model.file.side)
+                ));
+            }
         });
         ui.horizontal(|ui| {
             ui.label("camera");
@@ -942,15 +992,27 @@ fn series_color(i: usize) -> egui::Color32 {
 /// The five dependent motions (two plots: degrees and millimetres) and the ligament forces
 /// against flexion, the current angle marked.
 fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
-    let flexion: Vec<f64> = state
-        .trajectory
-        .states
-        .iter()
-        .map(State::flexion_deg)
-        .collect();
-    let series = |values: Vec<f64>| -> PlotPoints<'static> {
-        flexion
+    // A laxity test holds the flexion while its load ramps: against the step there.
+    let by_step = state.holds_flexion();
+    let x: Vec<f64> = if by_step {
+        (0..state.trajectory.states.len())
+            .map(|i| i as f64)
+            .collect()
+    } else {
+        state
+            .trajectory
+            .states
             .iter()
+            .map(State::flexion_deg)
+            .collect()
+    };
+    let (x_label, now) = if by_step {
+        ("step", state.nearest_step().unwrap_or(0) as f64)
+    } else {
+        ("flexion (°)", state.flexion_deg)
+    };
+    let series = |values: Vec<f64>| -> PlotPoints<'static> {
+        x.iter()
             .zip(values)
             .map(|(&x, y)| [x, y])
             .collect::<Vec<_>>()
@@ -964,10 +1026,10 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
             .map(|s| dependent_motions(s)[k])
             .collect()
     };
-    let marker = VLine::new("current", state.flexion_deg).color(egui::Color32::RED);
+    let marker = VLine::new("current", now).color(egui::Color32::RED);
     let plot = |id: &'static str, y_label: &'static str| {
         Plot::new(id)
-            .x_axis_label("flexion (°)")
+            .x_axis_label(x_label)
             .y_axis_label(y_label)
             .allow_drag(false)
             .allow_zoom(false)

@@ -16,7 +16,8 @@ use crate::protocol::{PassiveFlexion, ProtocolStep};
 pub enum ProtocolChoice {
     /// The paper's passive flexion (§2.3.5) with these settings.
     PassiveFlexion(PassiveFlexion),
-    /// A clinical laxity test (drawer, varus–valgus, rotation), `kneesim simulate --protocol`.
+    /// A clinical laxity test (drawer, varus–valgus, rotation, or all of them: laxity),
+    /// `kneesim simulate --protocol`.
     Clinical(ClinicalProtocol),
 }
 
@@ -31,6 +32,7 @@ impl ProtocolChoice {
             ProtocolChoice::Clinical(ClinicalProtocol::Drawer),
             ProtocolChoice::Clinical(ClinicalProtocol::VarusValgus),
             ProtocolChoice::Clinical(ClinicalProtocol::Rotation),
+            ProtocolChoice::Clinical(ClinicalProtocol::Laxity),
         ]
     }
 

@@ -8,9 +8,10 @@ use nalgebra::Vector3;
 use super::source::{flexion_range_deg, state_at_flexion};
 use crate::Result;
 use crate::mechanics::contact::Compartment;
-use crate::model::KneeModel;
+use crate::model::{KneeModel, Side};
+use crate::protocol::laxity::{ClinicalLoad, LoadAxis};
 use crate::render::{Bounds, Camera, FrameState, OrbitCamera, Scene, View};
-use crate::trajectory::{ModelFrames, State, Trajectory};
+use crate::trajectory::{ExternalLoad, ModelFrames, State, Trajectory};
 
 /// A named group of ligament bundles with one checkbox (paper §2.3.1's fifteen bundles).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -70,10 +71,14 @@ pub struct Playback {
     /// At the end, start again from the beginning (else stop).
     pub looping: bool,
     pub speed_deg_per_s: f64,
+    /// Speed through the computed states when a step is shown ([`ViewerState::step`]).
+    pub speed_steps_per_s: f64,
 }
 
 /// Default playback speed: a 0–90° sweep in 6 s.
 pub const DEFAULT_SPEED_DEG_PER_S: f64 = 15.0;
+/// Default playback speed through the steps: a laxity test's 40 load steps in 4 s.
+pub const DEFAULT_SPEED_STEPS_PER_S: f64 = 10.0;
 /// Flexion moved by one arrow key press.
 pub const ARROW_STEP_DEG: f64 = 1.0;
 
@@ -86,6 +91,13 @@ pub struct ViewerState {
     pub ligament_visible: Vec<bool>,
     /// The commanded flexion the view shows, degrees.
     pub flexion_deg: f64,
+    /// The computed state shown exactly (index into the trajectory's states: the step
+    /// slider, the arrow keys after it, the newest state while following), or `None` for the
+    /// flexion slider's angle. A laxity test holds the flexion while its load ramps, so only
+    /// the steps reach every one of its states.
+    pub step: Option<usize>,
+    /// Playback's progress from the shown step towards the next, in steps (0–1).
+    step_fraction: f64,
     pub playback: Playback,
     pub orbit: OrbitCamera,
     pub heatmap: HeatmapQuantity,
@@ -134,10 +146,13 @@ impl ViewerState {
             },
             ligament_visible: vec![true; names.len()],
             flexion_deg: 0.0,
+            step: None,
+            step_fraction: 0.0,
             playback: Playback {
                 playing: false,
                 looping: true,
                 speed_deg_per_s: DEFAULT_SPEED_DEG_PER_S,
+                speed_steps_per_s: DEFAULT_SPEED_STEPS_PER_S,
             },
             orbit: OrbitCamera::around(&bounds),
             heatmap: HeatmapQuantity::Penetration,
@@ -158,15 +173,45 @@ impl ViewerState {
         Ok(state)
     }
 
-    /// Append a state that has arrived from the source; the view follows the newest state
-    /// while states are arriving, nothing plays and the user has not moved the flexion.
+    /// Append a state that has arrived from the source; the view shows the newest state
+    /// (exactly, as a step) while states are arriving, nothing plays and the user has not
+    /// moved the flexion or the step.
     pub fn push_state(&mut self, state: State) {
         let follow = self.computing && self.follow_newest && !self.playback.playing;
         let flexion = state.flexion_deg();
         self.trajectory.states.push(state);
-        if follow || self.trajectory.states.len() == 1 {
+        if follow {
+            self.show_step(self.trajectory.states.len() - 1);
+        } else if self.trajectory.states.len() == 1 {
             self.flexion_deg = flexion;
         }
+    }
+
+    /// Show computed state `step` (clamped to the states there are) exactly; the view stops
+    /// following the newest state.
+    pub fn set_step(&mut self, step: usize) {
+        self.follow_newest = false;
+        self.show_step(step);
+    }
+
+    fn show_step(&mut self, step: usize) {
+        let Some(last) = self.trajectory.states.len().checked_sub(1) else {
+            return;
+        };
+        let step = step.min(last);
+        self.step = Some(step);
+        self.step_fraction = 0.0;
+        self.flexion_deg = self.trajectory.states[step].flexion_deg();
+    }
+
+    /// Whether consecutive states hold the flexion (a laxity test's load ramp): the flexion
+    /// scrub cannot tell those states apart, the step slider can, and the plots run
+    /// against the step.
+    pub fn holds_flexion(&self) -> bool {
+        self.trajectory
+            .states
+            .windows(2)
+            .any(|w| w[0].flexion_deg() == w[1].flexion_deg())
     }
 
     /// Flexion range of the trajectory, degrees ((0, 0) without states).
@@ -178,19 +223,29 @@ impl ViewerState {
     /// the newest state.
     pub fn set_flexion_deg(&mut self, flexion_deg: f64) {
         self.follow_newest = false;
+        self.step = None;
         let (lo, hi) = self.flexion_range_deg();
         self.flexion_deg = flexion_deg.clamp(lo, hi);
     }
 
-    /// One arrow-key step (`steps` may be negative).
+    /// One arrow-key step (`steps` may be negative): [`ARROW_STEP_DEG`] of flexion, or one
+    /// computed state while a step is shown.
     pub fn step_flexion(&mut self, steps: i32) {
-        self.set_flexion_deg(self.flexion_deg + f64::from(steps) * ARROW_STEP_DEG);
+        match self.step {
+            Some(step) => self.set_step(step.saturating_add_signed(steps as isize)),
+            None => self.set_flexion_deg(self.flexion_deg + f64::from(steps) * ARROW_STEP_DEG),
+        }
     }
 
-    /// Advance playback by `dt_s` seconds of wall time: at the end, wrap to the start when
-    /// looping, else stop there.
+    /// Advance playback by `dt_s` seconds of wall time — through the flexion, or through the
+    /// computed states while a step is shown: at the end, wrap to the start when looping,
+    /// else stop there.
     pub fn advance(&mut self, dt_s: f64) {
         if !self.playback.playing {
+            return;
+        }
+        if let Some(step) = self.step {
+            self.advance_steps(step, dt_s);
             return;
         }
         let (lo, hi) = self.flexion_range_deg();
@@ -205,19 +260,46 @@ impl ViewerState {
         }
     }
 
+    fn advance_steps(&mut self, step: usize, dt_s: f64) {
+        let count = self.trajectory.states.len();
+        let position = step as f64 + self.step_fraction + self.playback.speed_steps_per_s * dt_s;
+        let position = if position < count as f64 {
+            position
+        } else if self.playback.looping && count > 1 {
+            position % count as f64
+        } else {
+            self.show_step(count.saturating_sub(1));
+            self.playback.playing = false;
+            return;
+        };
+        let whole = position.floor();
+        self.show_step(whole as usize);
+        self.step_fraction = position - whole;
+    }
+
     /// Start or stop playback; starting at the end of a non-looping run starts over.
     pub fn toggle_play(&mut self) {
         self.follow_newest = false;
         self.playback.playing = !self.playback.playing;
+        if let Some(step) = self.step {
+            if self.playback.playing && step + 1 >= self.trajectory.states.len() {
+                self.show_step(0);
+            }
+            return;
+        }
         let (lo, hi) = self.flexion_range_deg();
         if self.playback.playing && self.flexion_deg >= hi {
             self.flexion_deg = lo;
         }
     }
 
-    /// The knee at the current flexion: the live solve when it is at this angle, else the
-    /// computed states interpolated; `None` before the first state.
+    /// The knee now: the computed state of the shown step, or at the current flexion the
+    /// live solve when it is at this angle, else the computed states interpolated; `None`
+    /// before the first state.
     pub fn current(&self) -> Option<State> {
+        if let Some(state) = self.step.and_then(|i| self.trajectory.states.get(i)) {
+            return Some(state.clone());
+        }
         match &self.live {
             Some((angle, state)) if *angle == self.flexion_deg => Some(state.clone()),
             _ => state_at_flexion(&self.trajectory, self.flexion_deg),
@@ -234,10 +316,17 @@ impl ViewerState {
 
     /// The computed state nearest the current flexion (the live solve's warm start).
     pub fn nearest_state(&self) -> Option<&State> {
-        self.trajectory.states.iter().min_by(|a, b| {
-            (a.flexion_deg() - self.flexion_deg)
-                .abs()
-                .total_cmp(&(b.flexion_deg() - self.flexion_deg).abs())
+        self.nearest_step().map(|i| &self.trajectory.states[i])
+    }
+
+    /// The shown step, else the index of the computed state nearest the current flexion.
+    pub fn nearest_step(&self) -> Option<usize> {
+        if self.step.is_some() {
+            return self.step;
+        }
+        (0..self.trajectory.states.len()).min_by(|&a, &b| {
+            let off = |i: usize| (self.trajectory.states[i].flexion_deg() - self.flexion_deg).abs();
+            off(a).total_cmp(&off(b))
         })
     }
 
@@ -346,5 +435,32 @@ impl ViewerState {
         for (line, visible) in frame.ligaments.iter_mut().zip(segments) {
             line.visible = visible;
         }
+    }
+}
+
+/// An external load in clinical words, e.g. "anterior 67.0 N" or "valgus 5.00 N·m"
+/// ([`ClinicalLoad`]'s side-independent signs, the directions of [`LoadAxis::directions`]),
+/// "none" without load. Forces in N, moments in N·m (1 N·m = 1000 N·mm).
+pub fn load_label(load: &ExternalLoad, side: Side) -> String {
+    let clinical = ClinicalLoad::from_external(load, side);
+    let parts: Vec<String> = LoadAxis::ALL
+        .iter()
+        .filter_map(|axis| {
+            let value = axis.component(&clinical);
+            if value == 0.0 {
+                return None;
+            }
+            let direction = axis.directions()[usize::from(value < 0.0)];
+            Some(if axis.is_rotational() {
+                format!("{direction} {:.2} N·m", value.abs() / 1000.0)
+            } else {
+                format!("{direction} {:.1} N", value.abs())
+            })
+        })
+        .collect();
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(", ")
     }
 }
