@@ -960,6 +960,35 @@ fn step_slider_walks_a_laxity_ramp_at_fixed_flexion() {
     harness.key_press(egui::Key::Space);
     harness.step();
     assert!(!harness.state().state.playback.playing);
+
+    // The CSV export of a laxity test carries laxity.csv, as `kneesim simulate` writes it:
+    // the anterior laxity at 30° is the drawer at the peak (the tenth load step) from the
+    // unloaded 30° state.
+    let dir = tempfile::tempdir().unwrap();
+    harness.state_mut().export_dir = dir.path().display().to_string();
+    harness.get_by_label("CSV files").click();
+    let (_, message) = wait_for_task(&mut harness, "CSV files");
+    assert!(message.contains("written to"), "{message}");
+    let out = dir.path().join(CSV_DIR);
+    assert_eq!(
+        Trajectory::read_dir(&out).unwrap().states.len(),
+        trajectory.states.len()
+    );
+    let laxity = std::fs::read_to_string(out.join("laxity.csv")).unwrap();
+    let row: Vec<&str> = laxity
+        .lines()
+        .find(|l| l.starts_with("drawer,30,anterior,"))
+        .unwrap_or_else(|| panic!("no anterior drawer at 30°:\n{laxity}"))
+        .split(',')
+        .collect();
+    let peak = &trajectory.states[first + 9];
+    assert_eq!(row[4].parse::<f64>().unwrap(), DRAWER_FORCE_N);
+    let expected_mm = peak.coordinates.s2_mm - unloaded.coordinates.s2_mm;
+    let written_mm: f64 = row[6].parse().unwrap();
+    assert!(
+        (written_mm - expected_mm).abs() < 1e-9,
+        "{written_mm} vs {expected_mm}"
+    );
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! The viewer's export buttons, each a background [`Task`] writing into a directory the user
 //! typed: a PNG of the whole UI or of the 3D view, the PNG sequence and a movie
-//! ([`crate::export`]), the CSV files ([`Trajectory::write_dir`]). Every file is written
+//! ([`crate::export`]), the CSV files ([`Trajectory::write_dir`], with `laxity.csv` for laxity
+//! tests). Every file is written
 //! atomically (a temporary sibling renamed into place), so a failure leaves nothing
 //! half-written.
 
@@ -14,6 +15,7 @@ use super::task::Task;
 use crate::export::frames::SequenceTarget;
 use crate::export::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
+use crate::protocol::{RunStatistics, Simulation, laxity};
 use crate::render::{Camera, FrameState, GpuDevice, RenderOptions, Renderer, Scene, View};
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
@@ -171,13 +173,25 @@ pub fn sequence(
 }
 
 /// The states as a simulation output directory `DIR/simulation` (kinematics.csv,
-/// frames.csv, ligaments.csv, contact.csv, loads.csv, summary.json).
+/// frames.csv, ligaments.csv, contact.csv, loads.csv, summary.json, and for laxity tests
+/// laxity.csv, as `kneesim simulate` writes them).
 pub fn csv(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> Task<PathBuf> {
     Task::spawn("CSV files", wake, move |progress| {
         ensure_dir(&input.dir)?;
         progress(0, 1);
         let dir = input.dir.join(CSV_DIR);
-        input.states()?.write_dir(&dir, &input.summary)?;
+        let trajectory = input.states()?;
+        let curves = laxity::analyse(trajectory);
+        if curves.is_empty() {
+            trajectory.write_dir(&dir, &input.summary)?;
+        } else {
+            let simulation = Simulation {
+                trajectory: trajectory.clone(),
+                statistics: RunStatistics::default(),
+                summary: input.summary.clone(),
+            };
+            laxity::write_with_laxity(&simulation, &curves, &dir)?;
+        }
         progress(1, 1);
         Ok(dir)
     })
