@@ -125,8 +125,8 @@ struct ViewArgs {
     /// Model directory (default: import the embedded knee in memory).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// A `kneesim simulate` output directory to show (default: prescribed passive flexion
-    /// 0–120° computed on the model).
+    /// A `kneesim simulate` output directory to show (default: one cycle of passive flexion
+    /// 0 → 112° → 0 solved on the model while the window is up).
     #[arg(long, value_name = "OUT")]
     simulated: Option<PathBuf>,
     /// Render the whole viewer headless (no display needed) into this PNG and exit.
