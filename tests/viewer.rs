@@ -894,6 +894,11 @@ fn step_slider_walks_a_laxity_ramp_at_fixed_flexion() {
     let mut harness = viewer_of(drawer, true);
     harness.run();
     let trajectory = harness.state().state.trajectory.clone();
+    // Followed to its end, a laxity test stays on its steps.
+    assert_eq!(
+        harness.state().state.step,
+        Some(trajectory.states.len() - 1)
+    );
     // The unloaded approach flexes to 30°, then the anterior load ramps there in ten steps.
     let first = trajectory
         .states
@@ -1017,6 +1022,9 @@ fn load_readout_names_the_clinical_direction_on_either_side() {
 #[test]
 fn step_playback_loops_over_the_states() {
     let mut harness = viewer();
+    // Followed to its end, a flexion protocol is back on the flexion scrub.
+    assert_eq!(harness.state().state.step, None);
+    assert!((harness.state().state.flexion_deg - 120.0).abs() < 1e-9);
     let last = harness.state().state.trajectory.states.len() - 1;
     let state = &mut harness.state_mut().state;
     state.set_step(last - 1);

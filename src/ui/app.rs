@@ -333,6 +333,11 @@ impl ViewerApp {
                             self.state.set_step(step);
                         } else if let Some(flexion) = flexion {
                             self.state.set_flexion_deg(flexion);
+                        } else if self.state.follow_newest && !self.state.holds_flexion() {
+                            // Followed to the end of a flexion protocol: back on the flexion
+                            // scrub there (arrows in degrees, play in °/s). A laxity test
+                            // stays on its steps, which the flexion cannot tell apart.
+                            self.state.set_flexion_deg(self.state.flexion_deg);
                         }
                     }
                     SourceEvent::Failed(e) => {
