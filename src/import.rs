@@ -444,6 +444,7 @@ fn finish_model(
         frames: BTreeMap::new(),
         ligaments: Vec::new(),
         contact: Default::default(),
+        gravity: None,
     };
     add_anatomy(&mut file, &meshes, &options.landmarks, &mut warnings)?;
     let report = ImportReport {

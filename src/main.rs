@@ -172,9 +172,45 @@ struct SimulateArgs {
     /// Passive flexion: the flexion step, degrees.
     #[arg(long, default_value_t = 1.0)]
     step: f64,
+    /// Gravity on the shank (off unless given, as in the paper): posterior (a supine
+    /// patient; at 90° the posterior-sag test), anterior, distal, proximal, or X,Y,Z in the
+    /// tibial frame at the MRI posture. Replaces the model's [gravity].
+    #[arg(long, value_name = "DIRECTION")]
+    gravity: Option<String>,
+    /// With --gravity: the mass of the shank and foot, kg (default 6.1 % of 75 kg, Winter 2009).
+    #[arg(long, requires = "gravity")]
+    shank_mass_kg: Option<f64>,
+    /// With --gravity: their centre of mass distal of the tibial origin, mm (default 250).
+    #[arg(long, requires = "gravity")]
+    shank_com_mm: Option<f64>,
     /// Output directory.
     #[arg(short, long)]
     output: PathBuf,
+}
+
+impl SimulateArgs {
+    /// The model's gravity as the arguments set it (None: the model's own).
+    fn gravity(&self) -> Result<Option<kneesim::model::GravityParameters>> {
+        let Some(name) = &self.gravity else {
+            return Ok(None);
+        };
+        use kneesim::model::GravityParameters;
+        let mut g = GravityParameters::along(GravityParameters::direction_named(name)?);
+        g.mass_kg = self.shank_mass_kg.unwrap_or(g.mass_kg);
+        g.centre_of_mass_distal_mm = self.shank_com_mm.unwrap_or(g.centre_of_mass_distal_mm);
+        g.validate()
+            .map_err(|e| kneesim::Error::invalid(format!("--gravity: {e}")))?;
+        Ok(Some(g))
+    }
+
+    /// The model to simulate: `--model` or the embedded knee, with `--gravity` applied.
+    fn model(&self) -> Result<KneeModel> {
+        let mut model = load_model(self.model.as_deref())?;
+        if let Some(g) = self.gravity()? {
+            model.file.gravity = Some(g);
+        }
+        Ok(model)
+    }
 }
 
 #[derive(Clone)]
@@ -263,6 +299,9 @@ fn main_job() -> Result<()> {
         cycles: 4,
         max_flexion: 112.0,
         step: 1.0,
+        gravity: None,
+        shank_mass_kg: None,
+        shank_com_mm: None,
         output: root.join("passive-flexion"),
     })?;
     plot(&root.join("passive-flexion"), None)?;
@@ -346,12 +385,13 @@ fn simulate(args: &SimulateArgs) -> Result<kneesim::protocol::Simulation> {
     if !matches!(args.protocol, ProtocolArg::PassiveFlexion) || !args.scenarios.is_empty() {
         // Arguments and files first: a typo should not wait for the import.
         protocol.step_count(Side::Right)?;
+        args.gravity()?;
         let scenarios = args
             .scenarios
             .iter()
             .map(|p| Scenario::read(p))
             .collect::<Result<Vec<_>>>()?;
-        let model = load_model(args.model.as_deref())?;
+        let model = args.model()?;
         let models = scenario::study_models(&model, &scenarios)?;
         for m in &models {
             for note in &m.notes {
@@ -384,7 +424,8 @@ fn simulate(args: &SimulateArgs) -> Result<kneesim::protocol::Simulation> {
     };
     // Arguments first: a typo should not wait for the import.
     let steps = protocol.steps()?.len();
-    let model = load_model(args.model.as_deref())?;
+    args.gravity()?;
+    let model = args.model()?;
     let bar = progress_bar(steps as u64, "solving");
     let options = kneesim::solver::SolverOptions::default();
     let simulation = kneesim::protocol::passive_flexion(&model, &protocol, &options, |s| {

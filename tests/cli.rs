@@ -121,6 +121,20 @@ fn bad_label_overrides_fail_cleanly() {
 }
 
 #[test]
+fn bad_gravity_fails_cleanly_before_the_import() {
+    let dir = tempfile::tempdir().unwrap();
+    for (value, needle) in [
+        ("sideways", "sideways"),
+        ("0,0,0", "not zero"),
+        ("1,2", "three"),
+    ] {
+        let out = kneesim(&["simulate", "--gravity", value, "-o", "out"], dir.path());
+        assert_clean_failure(&out, "gravity", needle);
+        assert!(!dir.path().join("out").exists());
+    }
+}
+
+#[test]
 fn bad_meshes_fail_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();

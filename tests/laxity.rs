@@ -8,12 +8,13 @@ mod common;
 
 use kneesim::analysis::compare::{self, LaxityRun};
 use kneesim::analysis::kinematics_csv::Phase;
-use kneesim::model::{KneeModel, Side};
+use kneesim::model::{GravityParameters, KneeModel, Side};
 use kneesim::protocol::laxity::{
     self, ClinicalLoad, ClinicalProtocol, ClinicalTest, LaxityProtocol, LaxityResult,
     LaxitySimulation, LoadAxis, ProtocolFile,
 };
 use kneesim::protocol::scenario::{Scenario, study_models};
+use kneesim::protocol::{PassiveFlexion, passive_flexion};
 use kneesim::solver::SolverOptions;
 use kneesim::structures::Structure;
 use nalgebra::Vector3;
@@ -296,6 +297,47 @@ fn removing_a_cruciate_raises_the_drawer_it_restrains_at_30_degrees() {
             s.step
         );
     }
+}
+
+#[test]
+fn supine_gravity_shows_the_posterior_sag_of_a_pcl_deficient_knee_at_90_degrees() {
+    // The posterior-sag (Godfrey) test: supine, knee at 90°, the shank's weight pulls the
+    // tibia posteriorly; without the PCL it sags much farther. Without gravity the
+    // PCL-deficient tibia at 90° hangs where nothing holds it (not determined).
+    let flexion = PassiveFlexion {
+        cycles: 1,
+        max_flexion_deg: 90.0,
+        step_deg: 5.0,
+    };
+    let supine = |m: &KneeModel| {
+        let mut m = m.clone();
+        m.file.gravity = Some(GravityParameters::along([0.0, -1.0, 0.0]));
+        m
+    };
+    let at_90 = |m: &KneeModel| {
+        let sim = passive_flexion(m, &flexion, &SolverOptions::default(), |_| {}).unwrap();
+        let s = sim
+            .trajectory
+            .states
+            .iter()
+            .find(|s| (s.flexion_deg() - 90.0).abs() < 1e-9);
+        (s.unwrap().clone(), sim.statistics.not_converged)
+    };
+    let pcl = scenario("remove = [\"aPCL\", \"pPCL\"]", "pcl");
+    let (intact, _) = at_90(model());
+    let (intact_supine, failed) = at_90(&supine(model()));
+    assert!(failed.is_empty(), "{failed:?}");
+    let (pcl_supine, failed) = at_90(&supine(&pcl));
+    assert!(failed.is_empty(), "{failed:?}");
+    let ap = |s: &kneesim::trajectory::State| s.coordinates.s2_mm;
+    println!(
+        "AP at 90°: intact {:.2} mm, supine {:.2} mm, PCL-deficient supine {:.2} mm",
+        ap(&intact),
+        ap(&intact_supine),
+        ap(&pcl_supine)
+    );
+    assert!(ap(&intact_supine) < ap(&intact) - 1.0);
+    assert!(ap(&pcl_supine) < ap(&intact_supine) - 5.0);
 }
 
 #[test]

@@ -5,7 +5,7 @@
 
 use kneesim::analysis::kinematics_csv::Phase;
 use kneesim::mechanics::contact::Compartment;
-use kneesim::model::{ContactLaw, KneeModel, Side};
+use kneesim::model::{ContactLaw, GravityParameters, KneeModel, Side};
 use kneesim::protocol::{PassiveFlexion, Simulation, passive_flexion};
 use kneesim::solver::{Free, KneeSystem, SolverOptions};
 use kneesim::trajectory::{ExternalLoad, State, Trajectory};
@@ -211,6 +211,47 @@ fn cold_and_warm_starts_reach_the_same_pose() {
     let cold = system.state(&eq, &ExternalLoad::default()).unwrap();
     let (deg, mm) = coordinate_gap(warm, &cold);
     assert!(deg < 0.05 && mm < 0.05, "{deg}° {mm} mm");
+}
+
+#[test]
+fn gravity_is_the_shanks_weight_at_its_centre_of_mass() {
+    // At the MRI posture the tibia is where it was imaged, so gravity along d (tibial frame)
+    // on mass m with its centre of mass D below the tibial origin is the load m g d at the
+    // origin with the moment (−D ẑ) × (m g d), in the tibial frame.
+    let mut with = model().clone();
+    let gravity = GravityParameters {
+        mass_kg: 4.0,
+        centre_of_mass_distal_mm: 200.0,
+        ..GravityParameters::along([0.0, -2.0, 0.0])
+    };
+    with.file.gravity = Some(gravity);
+    let mut heavy = KneeSystem::new(&with).unwrap();
+    let mut plain = KneeSystem::new(model()).unwrap();
+    for system in [&mut heavy, &mut plain] {
+        system.initialise(&SolverOptions::default()).unwrap();
+    }
+    let mri = heavy.mri_coordinates();
+    let x = Free::new(
+        mri.abduction,
+        mri.external_rotation,
+        mri.s1_mm,
+        mri.s2_mm,
+        mri.s3_mm,
+    );
+    let weight = Vector3::new(0.0, -4.0 * 9.80665, 0.0);
+    let load = ExternalLoad {
+        force_n: weight,
+        moment_nmm: Vector3::new(0.0, 0.0, -200.0).cross(&weight),
+    };
+    let a = heavy
+        .evaluate(mri.flexion, &x, &ExternalLoad::default())
+        .unwrap();
+    let b = plain.evaluate(mri.flexion, &x, &load).unwrap();
+    let gap = (a.generalised - b.generalised).abs().max();
+    assert!(gap < 1e-6 * b.generalised.abs().max(), "{gap}");
+    assert!((a.force_n - b.force_n).norm() < 1e-9);
+    // 39 N along −y: far from nothing.
+    assert!(load.moment_nmm.norm() > 7000.0);
 }
 
 #[test]

@@ -242,6 +242,108 @@ pub struct ModelFile {
     pub ligaments: Vec<Ligament>,
     #[serde(default)]
     pub contact: ContactParameters,
+    /// Gravity on the shank; none unless given (the paper's model has none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gravity: Option<GravityParameters>,
+}
+
+/// Gravity on the shank and foot: their weight at their centre of mass on the tibial axis.
+/// The direction is fixed in the world, which in the hinged-femur set-up (paper Figure 5b)
+/// is the MRI scanner's frame: the tibia hangs near its imaged orientation while the femur
+/// turns, so `[0, -1, 0]` (posterior) is a supine patient and, at 90°, the posterior-sag test.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GravityParameters {
+    /// Direction of gravity in the tibial anatomical frame at the MRI posture (x to the
+    /// subject's right, y anterior, z proximal); any length, normalised.
+    pub direction: [f64; 3],
+    /// Mass of the shank and foot, kg: 6.1 % of the body mass (Winter 2009, *Biomechanics
+    /// and Motor Control of Human Movement*, Table 4.1: leg 4.65 %, foot 1.45 %), 4.6 kg for
+    /// 75 kg.
+    #[serde(default = "GravityParameters::default_mass_kg")]
+    pub mass_kg: f64,
+    /// Their centre of mass distal of the tibial origin along the tibial axis, mm: the leg's
+    /// at 43.3 % of its length (Winter 2009, Table 4.1; leg 0.246 × 1.75 m = 430 mm) and the
+    /// foot's beyond the ankle, weighted by mass: ≈ 250 mm.
+    #[serde(default = "GravityParameters::default_centre_of_mass_distal_mm")]
+    pub centre_of_mass_distal_mm: f64,
+    /// Gravitational acceleration, m/s² (standard gravity, 9.80665).
+    #[serde(default = "GravityParameters::default_acceleration_m_per_s2")]
+    pub acceleration_m_per_s2: f64,
+}
+
+impl GravityParameters {
+    fn default_mass_kg() -> f64 {
+        0.061 * 75.0
+    }
+    fn default_centre_of_mass_distal_mm() -> f64 {
+        250.0
+    }
+    fn default_acceleration_m_per_s2() -> f64 {
+        9.80665
+    }
+
+    /// Gravity along `direction` (tibial frame at the MRI posture) with the default shank.
+    pub fn along(direction: [f64; 3]) -> Self {
+        GravityParameters {
+            direction,
+            mass_kg: Self::default_mass_kg(),
+            centre_of_mass_distal_mm: Self::default_centre_of_mass_distal_mm(),
+            acceleration_m_per_s2: Self::default_acceleration_m_per_s2(),
+        }
+    }
+
+    /// A direction by name — `posterior` (a supine patient, the scanner's frame), `anterior`
+    /// (prone), `distal` (the tibial axis pointing down, e.g. standing at the MRI posture),
+    /// `proximal` — or as `X,Y,Z` in the tibial frame at the MRI posture.
+    pub fn direction_named(name: &str) -> Result<[f64; 3]> {
+        Ok(match name {
+            "posterior" => [0.0, -1.0, 0.0],
+            "anterior" => [0.0, 1.0, 0.0],
+            "distal" => [0.0, 0.0, -1.0],
+            "proximal" => [0.0, 0.0, 1.0],
+            other => {
+                let v: Vec<f64> = other
+                    .split(',')
+                    .map(|c| c.trim().parse::<f64>())
+                    .collect::<std::result::Result<_, _>>()
+                    .map_err(|_| {
+                        Error::invalid(format!(
+                            "gravity '{other}': not posterior, anterior, distal, proximal or X,Y,Z"
+                        ))
+                    })?;
+                let [x, y, z] = v[..] else {
+                    crate::bail!("gravity '{other}': X,Y,Z needs three numbers");
+                };
+                [x, y, z]
+            }
+        })
+    }
+
+    /// The weight, N.
+    pub fn weight_n(&self) -> f64 {
+        self.mass_kg * self.acceleration_m_per_s2
+    }
+
+    /// Finite numbers, a direction that is not zero, a mass and acceleration ≥ 0.
+    pub fn validate(&self) -> Result<()> {
+        let d = self.direction;
+        let all = [
+            d[0],
+            d[1],
+            d[2],
+            self.mass_kg,
+            self.centre_of_mass_distal_mm,
+            self.acceleration_m_per_s2,
+        ];
+        if !all.iter().all(|v| v.is_finite()) || d.iter().all(|v| *v == 0.0) {
+            crate::bail!("the direction must be finite and not zero, every number finite");
+        }
+        if self.mass_kg < 0.0 || self.acceleration_m_per_s2 < 0.0 {
+            crate::bail!("mass_kg and acceleration_m_per_s2 must be ≥ 0");
+        }
+        Ok(())
+    }
 }
 
 impl ModelFile {
@@ -313,6 +415,10 @@ impl ModelFile {
         self.contact
             .validate()
             .map_err(|e| Error::invalid(format!("[contact]: {e}")))?;
+        if let Some(g) = &self.gravity {
+            g.validate()
+                .map_err(|e| Error::invalid(format!("[gravity]: {e}")))?;
+        }
         Ok(())
     }
 }
@@ -451,6 +557,10 @@ mod tests {
                 law: ContactLaw::ElasticFoundation,
                 ..Default::default()
             },
+            gravity: Some(GravityParameters {
+                mass_kg: 3.25,
+                ..GravityParameters::along([0.0, -1.0, 0.125])
+            }),
         }
     }
 
@@ -508,6 +618,14 @@ mod tests {
             (
                 good.replace("[structures.femur]", "[structures.femurr]"),
                 "femurr",
+            ),
+            (
+                good.replace("direction = [0.0, -1.0, 0.125]", "direction = [0, 0, 0]"),
+                "[gravity]: the direction",
+            ),
+            (
+                good.replace("mass_kg = 3.25", "mass_kg = -1"),
+                "[gravity]: mass_kg",
             ),
         ] {
             let err = ModelFile::parse(&bad).unwrap_err().to_string();

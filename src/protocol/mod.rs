@@ -140,7 +140,12 @@ pub fn run_until(
 ) -> Result<(Trajectory, RunStatistics)> {
     let setup = Instant::now();
     let initial = system.initialise(options)?;
-    if is_unloaded(&initial.evaluation, &ExternalLoad::default(), options) {
+    if is_unloaded(
+        system,
+        &initial.evaluation,
+        &ExternalLoad::default(),
+        options,
+    ) {
         bail!(
             "at full extension no ligament is taut and the cartilages do not touch: the tibia \
              is held by nothing (check the ligaments' reference strains and attachments, and \
@@ -210,7 +215,7 @@ pub fn run_until(
                 ..best
             };
         }
-        if eq.converged && is_unloaded(&eq.evaluation, &step.load, options) {
+        if eq.converged && is_unloaded(system, &eq.evaluation, &step.load, options) {
             // Zero force because nothing touches: an equilibrium only in name.
             eq.converged = false;
         }
@@ -243,14 +248,16 @@ pub fn run_until(
 }
 
 /// Whether nothing holds the tibia: no ligament is taut (beyond the force tolerance) and no
-/// load presses it, so contact can carry nothing either. Such a pose has a zero residual but
-/// is not determined (the tibia could be anywhere nearby).
+/// load (nor gravity) presses it, so contact can carry nothing either. Such a pose has a zero
+/// residual but is not determined (the tibia could be anywhere nearby).
 fn is_unloaded(
+    system: &KneeSystem,
     e: &crate::solver::Evaluation,
     load: &ExternalLoad,
     options: &SolverOptions,
 ) -> bool {
     load.is_zero()
+        && system.gravity().is_none()
         && e.ligaments
             .iter()
             .flatten()
@@ -404,6 +411,7 @@ pub fn summary_json(
         "parameters": {
             "ligaments": ligaments,
             "contact": system.contact().parameters(),
+            "gravity": system.gravity(),
             "solver": {
                 "force_tolerance_n": options.force_tolerance_n,
                 "moment_tolerance_nmm": options.moment_tolerance_nmm,

@@ -29,7 +29,7 @@
 use crate::anatomy::jcs::{self, ClinicalTranslations, JointCoordinates};
 use crate::mechanics::contact::{BodyPoses, DepthRate, PatchContact, TibiofemoralContact};
 use crate::mechanics::ligament::{self, LigamentParameters, LigamentState};
-use crate::model::{Body, KneeModel, Side};
+use crate::model::{Body, GravityParameters, KneeModel, Side};
 use crate::trajectory::{ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State};
 use crate::{Error, Result, bail};
 use nalgebra::{
@@ -102,6 +102,18 @@ pub struct KneeSystem {
     mri_free: Free,
     /// The Jacobian of the scaled residual at the last solution, for the next solve.
     jacobian: Option<Matrix5<f64>>,
+    /// The shank's weight, if gravity is on.
+    gravity: Option<Weight>,
+}
+
+/// The shank's weight in the solver: a world-fixed force at a tibia-fixed point.
+#[derive(Debug, Clone)]
+struct Weight {
+    /// N, model (world) coordinates.
+    force_n: Vector3<f64>,
+    /// The centre of mass, model coordinates at the MRI pose (moves with the tibia).
+    centre_of_mass_mm: Point3<f64>,
+    parameters: GravityParameters,
 }
 
 /// Everything known at one evaluation of the system.
@@ -241,6 +253,15 @@ impl KneeSystem {
         }
         let contact = TibiofemoralContact::from_model(model)?;
         let mri = jcs::joint_coordinates(&frames.femur, &frames.tibia, model.file.side)?;
+        let gravity = model.file.gravity.as_ref().map(|g| {
+            let t = &frames.tibia;
+            let direction = Vector3::from(g.direction).normalize();
+            Weight {
+                force_n: t.rotation * direction * g.weight_n(),
+                centre_of_mass_mm: t.origin - t.axis_z() * g.centre_of_mass_distal_mm,
+                parameters: g.clone(),
+            }
+        });
         Ok(KneeSystem {
             side: model.file.side,
             frames,
@@ -249,7 +270,13 @@ impl KneeSystem {
             mri_flexion: mri.flexion,
             mri_free: free_of(&mri),
             jacobian: None,
+            gravity,
         })
+    }
+
+    /// The shank's weight, if it acts (the model's `[gravity]`).
+    pub fn gravity(&self) -> Option<&GravityParameters> {
+        self.gravity.as_ref().map(|w| &w.parameters)
     }
 
     pub fn contact(&self) -> &TibiofemoralContact {
@@ -383,6 +410,10 @@ impl KneeSystem {
             let r = poses.tibia.rotation * self.frames.tibia.rotation;
             // Fixed in the tibial frame (a follower load), moment about the tibial origin c.
             sum.wrench_about_c(&(r * load.force_n), &(r * load.moment_nmm));
+        }
+
+        if let Some(w) = &self.gravity {
+            sum.point_force(&(poses.tibia * w.centre_of_mass_mm), &w.force_n);
         }
 
         let j = self.twist_jacobian(flexion, x);
