@@ -445,8 +445,9 @@ fn the_protocol_has_the_papers_shape() {
 
 #[test]
 fn clearance_culling_and_warm_starts_change_no_penetration() {
-    // The same poses evaluated with the culling state carried along (as the solver does) and
-    // from scratch (reset before each): every vertex's depth must be identical.
+    // The same poses evaluated with the culling state carried along (as the solver does),
+    // from scratch (reset before each), and on plates whose bone side is not culled: every
+    // vertex's depth must be identical.
     let mut carried =
         kneesim::mechanics::contact::TibiofemoralContact::from_model(model()).unwrap();
     let mut fresh = kneesim::mechanics::contact::TibiofemoralContact::from_model(model()).unwrap();
@@ -461,6 +462,17 @@ fn clearance_culling_and_warm_starts_change_no_penetration() {
     );
     let origin = Point3::origin();
     let mut in_contact = 0;
+    // ... and with every vertex of the plates casting rays, the bone side included.
+    use kneesim::mechanics::contact::{CartilagePlate, Compartment, evaluate_patch};
+    let whole = |c: Compartment| {
+        let plate = carried.plate(c);
+        let facing = plate.facing().iter().filter(|f| **f).count() as f64;
+        let share = facing / plate.facing().len() as f64;
+        // The bone side, about half the closed plate, is left out; the rest is not.
+        assert!((0.3..0.75).contains(&share), "{c:?}: {share}");
+        CartilagePlate::new(plate.mesh().clone(), plate.thickness_mm()).unwrap()
+    };
+    let mut unculled = [whole(Compartment::Medial), whole(Compartment::Lateral)];
     for k in 0..40 {
         let t = k as f64;
         // A wandering path: up to ±1.5 mm and ±3° around the imaged pose, flexing to 20°.
@@ -479,6 +491,19 @@ fn clearance_culling_and_warm_starts_change_no_penetration() {
         let b = fresh.evaluate(&poses, &origin, statics).unwrap();
         for c in 0..2 {
             assert_eq!(a[c].penetration_mm, b[c].penetration_mm, "pose {k}");
+            let u = evaluate_patch(
+                carried.surface(),
+                &mut unculled[c],
+                &poses,
+                carried.parameters(),
+                statics[c],
+                &origin,
+            )
+            .unwrap();
+            assert_eq!(
+                a[c].penetration_mm, u.penetration_mm,
+                "pose {k}, whole plate"
+            );
             in_contact += a[c].penetration_mm.iter().filter(|d| **d > 0.0).count();
         }
     }

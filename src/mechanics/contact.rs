@@ -342,12 +342,22 @@ impl TibiofemoralContact {
         thickness_mm: f64,
     ) -> Result<Self> {
         params.validate()?;
+        let centroid = Point3::from(
+            femoral
+                .vertices
+                .iter()
+                .map(|p| p.coords)
+                .sum::<Vector3<f64>>()
+                / femoral.vertices.len().max(1) as f64,
+        );
+        let mut plates = [
+            CartilagePlate::new(medial, thickness_mm)?,
+            CartilagePlate::new(lateral, thickness_mm)?,
+        ];
+        plates.iter_mut().for_each(|p| p.face(&centroid));
         Ok(TibiofemoralContact {
             surface: CartilageSurface::new(femoral)?,
-            plates: [
-                CartilagePlate::new(medial, thickness_mm)?,
-                CartilagePlate::new(lateral, thickness_mm)?,
-            ],
+            plates,
             params,
         })
     }

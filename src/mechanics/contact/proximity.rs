@@ -248,6 +248,8 @@ pub struct CartilagePlate {
     clearance_mm: Vec<f64>,
     clearance_at: Vec<Point3<f64>>,
     previous_max_depth_mm: Option<f64>,
+    /// Per vertex: whether it can meet the femoral cartilage ([`CartilagePlate::face`]).
+    facing: Vec<bool>,
 }
 
 impl CartilagePlate {
@@ -268,7 +270,8 @@ impl CartilagePlate {
                 vertex_areas_mm2[v as usize] += third;
             }
         }
-        let hints = vec![NO_TRIANGLE; mesh.vertices.len()];
+        let n = mesh.vertices.len();
+        let hints = vec![NO_TRIANGLE; n];
         let clearance_mm = vec![0.0; mesh.vertices.len()];
         let clearance_at = vec![Point3::origin(); mesh.vertices.len()];
         Ok(CartilagePlate {
@@ -280,7 +283,25 @@ impl CartilagePlate {
             clearance_mm,
             clearance_at,
             previous_max_depth_mm: None,
+            facing: vec![true; n],
         })
+    }
+
+    /// Keep only the vertices whose outward normal is within 120° of the direction to
+    /// `towards` (the femoral cartilage's centroid, in the tibia's frame as imaged): the
+    /// plate's bone side faces away from the femur and could only touch it after the femur
+    /// had passed through the whole plate, so its vertices cast no rays (a third of the
+    /// plate, and of the contact's cost).
+    pub fn face(&mut self, towards: &Point3<f64>) {
+        for (i, facing) in self.facing.iter_mut().enumerate() {
+            let d = towards - self.mesh.vertices[i];
+            *facing = self.normals[i].dot(&d) > -0.5 * d.norm();
+        }
+    }
+
+    /// Whether each vertex can meet the femoral cartilage ([`CartilagePlate::face`]).
+    pub fn facing(&self) -> &[bool] {
+        &self.facing
     }
 
     pub fn mesh(&self) -> &TriMesh {
@@ -330,7 +351,7 @@ impl CartilagePlate {
         let mut depths = vec![0.0; self.mesh.vertices.len()];
         for (i, depth) in depths.iter_mut().enumerate() {
             let n = &self.normals[i];
-            if n.norm_squared() == 0.0 {
+            if !self.facing[i] || n.norm_squared() == 0.0 {
                 continue;
             }
             let p = tibia_in_femur * self.mesh.vertices[i];
