@@ -7,7 +7,7 @@ use kneesim::analysis::kinematics_csv::Phase;
 use kneesim::mechanics::contact::Compartment;
 use kneesim::model::{ContactLaw, GravityParameters, KneeModel, Side};
 use kneesim::protocol::{PassiveFlexion, Simulation, passive_flexion};
-use kneesim::solver::{Free, KneeSystem, SolverOptions};
+use kneesim::solver::{Free, KneeSystem, SolverOptions, free_of};
 use kneesim::trajectory::{ExternalLoad, State, Trajectory};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::sync::OnceLock;
@@ -99,13 +99,7 @@ fn the_written_pose_reproduces_the_reported_residual() {
     let mut system = KneeSystem::new(model()).unwrap();
     system.initialise(&SolverOptions::default()).unwrap();
     for s in sim.trajectory.states.iter().step_by(9) {
-        let x = Free::new(
-            s.coordinates.abduction,
-            s.coordinates.external_rotation,
-            s.coordinates.s1_mm,
-            s.coordinates.s2_mm,
-            s.coordinates.s3_mm,
-        );
+        let x = free_of(&s.coordinates);
         let e = system
             .evaluate(s.coordinates.flexion, &x, &ExternalLoad::default())
             .unwrap();
@@ -231,13 +225,7 @@ fn gravity_is_the_shanks_weight_at_its_centre_of_mass() {
         system.initialise(&SolverOptions::default()).unwrap();
     }
     let mri = heavy.mri_coordinates();
-    let x = Free::new(
-        mri.abduction,
-        mri.external_rotation,
-        mri.s1_mm,
-        mri.s2_mm,
-        mri.s3_mm,
-    );
+    let x = free_of(&mri);
     let weight = Vector3::new(0.0, -4.0 * 9.80665, 0.0);
     let load = ExternalLoad {
         force_n: weight,
@@ -453,13 +441,7 @@ fn clearance_culling_and_warm_starts_change_no_penetration() {
     let mut fresh = kneesim::mechanics::contact::TibiofemoralContact::from_model(model()).unwrap();
     let system = KneeSystem::new(model()).unwrap();
     let mri = system.mri_coordinates();
-    let base = Free::new(
-        mri.abduction,
-        mri.external_rotation,
-        mri.s1_mm,
-        mri.s2_mm,
-        mri.s3_mm - 0.3,
-    );
+    let base = free_of(&mri) - Free::new(0.0, 0.0, 0.0, 0.0, 0.3);
     let origin = Point3::origin();
     let mut in_contact = 0;
     // ... and with every vertex of the plates casting rays, the bone side included.

@@ -817,16 +817,25 @@ fn export_buttons_write_their_files() {
     );
 }
 
+/// Click "CSV files" into a fresh directory and wait for it: the directory (kept alive) and
+/// the simulation directory written into it.
+fn export_csv(
+    harness: &mut Harness<'static, ViewerApp>,
+) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    harness.state_mut().export_dir = dir.path().display().to_string();
+    harness.get_by_label("CSV files").click();
+    let (_, message) = wait_for_task(harness, "CSV files");
+    assert!(message.contains("written to"), "{message}");
+    let out = dir.path().join(CSV_DIR);
+    (dir, out)
+}
+
 #[test]
 fn csv_export_of_prescribed_flexion_reads_back() {
     // Prescribed flexion 0–120° at 1°: rigid kinematics, no solver.
     let mut harness = viewer();
-    let dir = tempfile::tempdir().unwrap();
-    harness.state_mut().export_dir = dir.path().display().to_string();
-    harness.get_by_label("CSV files").click();
-    let (_, message) = wait_for_task(&mut harness, "CSV files");
-    assert!(message.contains("written to"), "{message}");
-    let out = dir.path().join(CSV_DIR);
+    let (_dir, out) = export_csv(&mut harness);
     let written = Trajectory::read_dir(&out).unwrap();
     let shown = &harness.state().state.trajectory;
     assert_eq!(written.ligaments, shown.ligaments);
@@ -969,12 +978,7 @@ fn step_slider_walks_a_laxity_ramp_at_fixed_flexion() {
     // The CSV export of a laxity test carries laxity.csv, as `kneesim simulate` writes it:
     // the anterior laxity at 30° is the drawer at the peak (the tenth load step) from the
     // unloaded 30° state.
-    let dir = tempfile::tempdir().unwrap();
-    harness.state_mut().export_dir = dir.path().display().to_string();
-    harness.get_by_label("CSV files").click();
-    let (_, message) = wait_for_task(&mut harness, "CSV files");
-    assert!(message.contains("written to"), "{message}");
-    let out = dir.path().join(CSV_DIR);
+    let (_dir, out) = export_csv(&mut harness);
     assert_eq!(
         Trajectory::read_dir(&out).unwrap().states.len(),
         trajectory.states.len()

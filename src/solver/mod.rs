@@ -197,7 +197,8 @@ fn coordinates(flexion: f64, x: &Free) -> JointCoordinates {
     }
 }
 
-fn free_of(c: &JointCoordinates) -> Free {
+/// The five free coordinates of joint coordinates (everything but the flexion).
+pub fn free_of(c: &JointCoordinates) -> Free {
     Free::new(c.abduction, c.external_rotation, c.s1_mm, c.s2_mm, c.s3_mm)
 }
 

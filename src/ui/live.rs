@@ -9,7 +9,6 @@ use std::sync::Arc;
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::time::Instant;
 
-use crate::anatomy::jcs::JointCoordinates;
 use crate::model::KneeModel;
 use crate::solver::{Free, KneeSystem, SolverOptions};
 use crate::trajectory::{ExternalLoad, State};
@@ -39,10 +38,7 @@ pub fn free_coordinates(state: &State) -> Free {
     free_of(&state.coordinates)
 }
 
-/// The five free coordinates of joint coordinates (everything but the flexion).
-pub fn free_of(c: &JointCoordinates) -> Free {
-    Free::new(c.abduction, c.external_rotation, c.s1_mm, c.s2_mm, c.s3_mm)
-}
+pub use crate::solver::free_of;
 
 /// The live-solve thread of one model.
 pub struct LiveSolver {
