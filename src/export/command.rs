@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use super::content::{FlexionSweep, solved_flexion};
 use super::frames::{SequenceReport, SequenceTarget, check_target};
 use super::movie::FPS_RANGE;
-use super::render::{RenderSettings, render_trajectory};
+use super::render::{RenderSettings, render_trajectory_with};
 use crate::model::KneeModel;
-use crate::render::{GpuDevice, View};
+use crate::render::{Antialiasing, GpuDevice, View};
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
 
@@ -52,9 +52,13 @@ pub struct RenderArgs {
     /// Movie frame rate.
     #[arg(long, default_value_t = 24)]
     pub fps: u32,
-    /// Samples per pixel: 4 (smooth edges) or 1 (about twice as fast on a CPU rasteriser).
-    #[arg(long, default_value_t = 4)]
-    pub msaa: u32,
+    /// Edge anti-aliasing: fxaa (a post-process on one sample per pixel), msaa4 (4× MSAA,
+    /// about 1.7 times fxaa's time on a CPU rasteriser) or off.
+    #[arg(long, default_value_t = Antialiasing::Fxaa)]
+    pub aa: Antialiasing,
+    /// MSAA samples per pixel, 4 or 1: the same as `--aa msaa4` or `--aa off`.
+    #[arg(long, conflicts_with = "aa")]
+    pub msaa: Option<u32>,
     /// Leave out the text and colour legends.
     #[arg(long)]
     pub no_overlay: bool,
@@ -74,9 +78,11 @@ pub fn run(
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
     crate::render::readback::check_size(args.width, args.height)?;
-    if ![1, 4].contains(&args.msaa) {
-        crate::bail!("--msaa {}: use 1 or 4 samples per pixel", args.msaa);
-    }
+    let antialiasing = match args.msaa {
+        Some(samples @ (1 | 4)) => Antialiasing::of_msaa_samples(samples)?,
+        Some(samples) => crate::bail!("--msaa {samples}: use 1 or 4 samples per pixel"),
+        None => args.aa,
+    };
     let target = SequenceTarget {
         frames_dir: args.output.clone(),
         movie: args.movie.clone(),
@@ -114,9 +120,17 @@ pub fn run(
         view: args.view,
         width: args.width,
         height: args.height,
-        msaa_samples: args.msaa,
+        msaa_samples: antialiasing.sample_count(),
         overlay: !args.no_overlay,
         ligaments: !args.no_ligaments,
     };
-    render_trajectory(&gpu, &model, &trajectory, &settings, &target, progress)
+    render_trajectory_with(
+        &gpu,
+        &model,
+        &trajectory,
+        &settings,
+        antialiasing,
+        &target,
+        progress,
+    )
 }

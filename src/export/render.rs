@@ -12,7 +12,7 @@ use crate::mechanics::contact::Compartment;
 use crate::model::KneeModel;
 use crate::render::scene::{CARTILAGE_SRGB, SLACK_SRGB, Transform};
 use crate::render::{
-    Bounds, Camera, FrameState, GpuDevice, Material, RenderOptions, Renderer, Scene, View,
+    Antialiasing, Bounds, Camera, FrameState, GpuDevice, Material, Renderer, Scene, View,
 };
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
@@ -23,7 +23,8 @@ pub struct RenderSettings {
     pub view: View,
     pub width: u32,
     pub height: u32,
-    /// 4 for exports (smooth edges), 1 for golden tests.
+    /// MSAA samples: 4 (smooth edges) or 1 (golden tests). [`FrameRenderer::with_antialiasing`]
+    /// and [`render_trajectory_with`] take an [`Antialiasing`] (FXAA too) in its place.
     pub msaa_samples: u32,
     /// Draw the text and legends.
     pub overlay: bool,
@@ -41,6 +42,13 @@ impl Default for RenderSettings {
             overlay: true,
             ligaments: true,
         }
+    }
+}
+
+impl RenderSettings {
+    /// The anti-aliasing `msaa_samples` asks for.
+    pub fn antialiasing(&self) -> Result<Antialiasing> {
+        Antialiasing::of_msaa_samples(self.msaa_samples)
     }
 }
 
@@ -197,12 +205,24 @@ pub struct FrameRenderer {
 }
 
 impl FrameRenderer {
-    /// Upload the model and frame the camera on all of `frames`.
+    /// Upload the model and frame the camera on all of `frames`, anti-aliased as
+    /// `settings.msaa_samples` asks.
     pub fn new(
         gpu: &GpuDevice,
         model: &KneeModel,
         frames: &[FrameContent],
         settings: &RenderSettings,
+    ) -> Result<FrameRenderer> {
+        FrameRenderer::with_antialiasing(gpu, model, frames, settings, settings.antialiasing()?)
+    }
+
+    /// [`FrameRenderer::new`] with `antialiasing` in place of `settings.msaa_samples`.
+    pub fn with_antialiasing(
+        gpu: &GpuDevice,
+        model: &KneeModel,
+        frames: &[FrameContent],
+        settings: &RenderSettings,
+        antialiasing: Antialiasing,
     ) -> Result<FrameRenderer> {
         crate::render::readback::check_size(settings.width, settings.height)?;
         let scales = ColourScales::of_frames(frames);
@@ -214,11 +234,8 @@ impl FrameRenderer {
         let bounds = sequence_bounds(&scene, &states)
             .ok_or_else(|| Error::invalid("the model's meshes have no vertices"))?;
         let camera = Camera::preset(settings.view, &bounds, scene.lateral);
-        let options = RenderOptions {
-            msaa_samples: settings.msaa_samples,
-        };
         Ok(FrameRenderer {
-            renderer: Renderer::with_options(gpu, &scene, &options)?,
+            renderer: Renderer::with_antialiasing(gpu, &scene, antialiasing)?,
             scene,
             camera,
             scales,
@@ -255,7 +272,7 @@ impl FrameRenderer {
 }
 
 /// Render every state of `trajectory` (a simulation of `model`) into a PNG sequence (and a
-/// movie) on `gpu`: the library function behind `kneesim render`.
+/// movie) on `gpu`, anti-aliased as `settings.msaa_samples` asks.
 pub fn render_trajectory(
     gpu: &GpuDevice,
     model: &KneeModel,
@@ -264,9 +281,40 @@ pub fn render_trajectory(
     target: &SequenceTarget,
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
+    let antialiasing = settings.antialiasing()?;
+    render_trajectory_with(
+        gpu,
+        model,
+        trajectory,
+        settings,
+        antialiasing,
+        target,
+        progress,
+    )
+}
+
+/// [`render_trajectory`] with `antialiasing` in place of `settings.msaa_samples`: the library
+/// function behind `kneesim render`.
+pub fn render_trajectory_with(
+    gpu: &GpuDevice,
+    model: &KneeModel,
+    trajectory: &Trajectory,
+    settings: &RenderSettings,
+    antialiasing: Antialiasing,
+    target: &SequenceTarget,
+    progress: &dyn Fn(usize, usize),
+) -> Result<SequenceReport> {
     super::frames::check_target(target)?;
     let frames = FrameMechanics::new(model)?.frames_of(model, trajectory)?;
-    render_sequence(gpu, model, &frames, settings, target, progress)
+    render_sequence(
+        gpu,
+        model,
+        &frames,
+        settings,
+        antialiasing,
+        target,
+        progress,
+    )
 }
 
 /// Render `frames` of `model` into a PNG sequence (and a movie) on `gpu`.
@@ -275,11 +323,13 @@ pub fn render_sequence(
     model: &KneeModel,
     frames: &[FrameContent],
     settings: &RenderSettings,
+    antialiasing: Antialiasing,
     target: &SequenceTarget,
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
     super::frames::check_target(target)?;
-    let mut renderer = FrameRenderer::new(gpu, model, frames, settings)?;
+    let mut renderer =
+        FrameRenderer::with_antialiasing(gpu, model, frames, settings, antialiasing)?;
     write_sequence(
         target,
         frames.len(),

@@ -18,6 +18,7 @@
 pub mod camera;
 pub mod colormap;
 pub mod device;
+mod fxaa;
 mod lines;
 mod meshes;
 pub mod readback;
@@ -33,6 +34,7 @@ pub use scene::{Bounds, FrameState, LigamentLine, Material, Scene, SceneMesh};
 
 use crate::{Error, Result};
 use colormap::srgb8_to_linear;
+use fxaa::Fxaa;
 use lines::LineRenderer;
 use meshes::MeshRenderer;
 use readback::Target;
@@ -40,9 +42,10 @@ use readback::Target;
 const COLORMAP_WGSL: &str = include_str!("../../shaders/colormap.wgsl");
 const MESH_WGSL: &str = include_str!("../../shaders/mesh.wgsl");
 const LINES_WGSL: &str = include_str!("../../shaders/lines.wgsl");
+const FXAA_WGSL: &str = include_str!("../../shaders/fxaa.wgsl");
 
 /// Every file in `shaders/`.
-pub const SHADER_FILES: [&str; 3] = ["colormap.wgsl", "mesh.wgsl", "lines.wgsl"];
+pub const SHADER_FILES: [&str; 4] = ["colormap.wgsl", "mesh.wgsl", "lines.wgsl", "fxaa.wgsl"];
 
 /// The complete WGSL of a file in `shaders/`, with the files it needs prepended
 /// (`colormap.wgsl` before `mesh.wgsl` and `lines.wgsl`); `None` for an unknown file.
@@ -51,6 +54,7 @@ pub fn shader_source(file: &str) -> Option<String> {
         "colormap.wgsl" => Some(COLORMAP_WGSL.to_string()),
         "mesh.wgsl" => Some(format!("{COLORMAP_WGSL}\n{MESH_WGSL}")),
         "lines.wgsl" => Some(format!("{COLORMAP_WGSL}\n{LINES_WGSL}")),
+        "fxaa.wgsl" => Some(FXAA_WGSL.to_string()),
         _ => None,
     }
 }
@@ -142,7 +146,74 @@ fn depth_state() -> wgpu::DepthStencilState {
     }
 }
 
-/// How the renderer draws.
+/// How edges are smoothed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Antialiasing {
+    /// One sample per pixel, nothing after: the golden tests' images.
+    #[default]
+    Off,
+    /// One sample per pixel, then FXAA (`shaders/fxaa.wgsl`): on lavapipe a 1280×720 frame
+    /// costs about a third of 4× MSAA's extra time (README, Performance).
+    Fxaa,
+    /// 4× multisampling, resolved (the only MSAA count lavapipe offers besides 1).
+    Msaa4,
+}
+
+impl Antialiasing {
+    pub const ALL: [Antialiasing; 3] = [Antialiasing::Fxaa, Antialiasing::Msaa4, Antialiasing::Off];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Antialiasing::Off => "off",
+            Antialiasing::Fxaa => "fxaa",
+            Antialiasing::Msaa4 => "msaa4",
+        }
+    }
+
+    /// MSAA with `samples` per pixel: 1 (or 0) is [`Antialiasing::Off`], 4 is
+    /// [`Antialiasing::Msaa4`].
+    pub fn of_msaa_samples(samples: u32) -> Result<Antialiasing> {
+        match samples {
+            0 | 1 => Ok(Antialiasing::Off),
+            4 => Ok(Antialiasing::Msaa4),
+            n => Err(Error::invalid(format!("MSAA with {n} samples: use 1 or 4"))),
+        }
+    }
+
+    /// Samples per pixel of the scene pass.
+    pub fn sample_count(self) -> u32 {
+        match self {
+            Antialiasing::Off | Antialiasing::Fxaa => 1,
+            Antialiasing::Msaa4 => 4,
+        }
+    }
+}
+
+impl std::fmt::Display for Antialiasing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Antialiasing {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Antialiasing> {
+        Antialiasing::ALL
+            .into_iter()
+            .find(|a| a.name().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| {
+                let names: Vec<&str> = Antialiasing::ALL.iter().map(|a| a.name()).collect();
+                Error::invalid(format!(
+                    "unknown anti-aliasing '{s}': use one of {}",
+                    names.join(", ")
+                ))
+            })
+    }
+}
+
+/// How the renderer draws, as MSAA samples ([`Renderer::with_antialiasing`] offers FXAA too).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RenderOptions {
     /// Samples per pixel: 1 (no MSAA; golden tests) or 4.
@@ -162,12 +233,16 @@ pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     adapter: wgpu::AdapterInfo,
-    sample_count: u32,
+    antialiasing: Antialiasing,
     globals: wgpu::Buffer,
     globals_bind_group: wgpu::BindGroup,
     meshes: MeshRenderer,
     lines: LineRenderer,
+    /// The post-process, with [`Antialiasing::Fxaa`].
+    fxaa: Option<Fxaa>,
     target: Option<Target>,
+    /// The post-process's bind group reading `target`'s scene frame.
+    fxaa_input: Option<wgpu::BindGroup>,
     background: wgpu::Color,
     max_force_n: f32,
     ligament_width_mm: f32,
@@ -179,39 +254,49 @@ impl Renderer {
         Renderer::with_options(gpu, scene, &RenderOptions::default())
     }
 
+    /// Upload `scene` and build the pipelines for `options.msaa_samples`.
     pub fn with_options(
         gpu: &GpuDevice,
         scene: &Scene,
         options: &RenderOptions,
     ) -> Result<Renderer> {
-        let sample_count = match options.msaa_samples {
-            0 | 1 => 1,
-            4 => 4,
-            n => {
-                return Err(Error::invalid(format!("MSAA with {n} samples: use 1 or 4")));
-            }
-        };
+        let antialiasing = Antialiasing::of_msaa_samples(options.msaa_samples)?;
+        Renderer::with_antialiasing(gpu, scene, antialiasing)
+    }
+
+    /// Upload `scene` and build the pipelines for `antialiasing`.
+    pub fn with_antialiasing(
+        gpu: &GpuDevice,
+        scene: &Scene,
+        antialiasing: Antialiasing,
+    ) -> Result<Renderer> {
+        let sample_count = antialiasing.sample_count();
         if scene.max_force_n.is_nan() || scene.max_force_n <= 0.0 {
             return Err(Error::invalid(format!(
                 "scene max_force_n must be positive, got {}",
                 scene.max_force_n
             )));
         }
-        let (globals, globals_bind_group, meshes, lines) =
+        let (globals, globals_bind_group, meshes, lines, fxaa) =
             device::checked(&gpu.device, "scene upload and pipeline creation", || {
-                Renderer::create_gpu_state(&gpu.device, scene, sample_count)
+                let (globals, bind_group, meshes, lines) =
+                    Renderer::create_gpu_state(&gpu.device, scene, sample_count)?;
+                let fxaa = (antialiasing == Antialiasing::Fxaa).then(|| Fxaa::new(&gpu.device));
+                Result::Ok((globals, bind_group, meshes, lines, fxaa))
             })??;
         let [r, g, b] = srgb8_to_linear(scene.background).map(f64::from);
         Ok(Renderer {
             device: gpu.device.clone(),
             queue: gpu.queue.clone(),
             adapter: gpu.adapter.clone(),
-            sample_count,
+            antialiasing,
             globals,
             globals_bind_group,
             meshes,
             lines,
+            fxaa,
             target: None,
+            fxaa_input: None,
             background: wgpu::Color { r, g, b, a: 1.0 },
             max_force_n: scene.max_force_n,
             ligament_width_mm: scene.ligament_width_mm,
@@ -252,6 +337,11 @@ impl Renderer {
     /// The adapter this renderer draws with.
     pub fn adapter(&self) -> &wgpu::AdapterInfo {
         &self.adapter
+    }
+
+    /// How this renderer smooths edges.
+    pub fn antialiasing(&self) -> Antialiasing {
+        self.antialiasing
     }
 
     /// Write a frame's poses, ligaments and scalars into the GPU buffers (no reallocation
@@ -302,10 +392,26 @@ impl Renderer {
             .as_ref()
             .is_none_or(|t| (t.width, t.height) != (width, height))
         {
-            let target = device::checked(&self.device, "render target creation", || {
-                Target::new(&self.device, width, height, self.sample_count)
-            })??;
+            let (target, fxaa_input) =
+                device::checked(&self.device, "render target creation", || {
+                    let target = match self.fxaa {
+                        Some(_) => Target::with_post_process(&self.device, width, height)?,
+                        None => Target::new(
+                            &self.device,
+                            width,
+                            height,
+                            self.antialiasing.sample_count(),
+                        )?,
+                    };
+                    let input = self
+                        .fxaa
+                        .as_ref()
+                        .zip(target.post_process_views())
+                        .map(|(fxaa, views)| fxaa.bind_group(&self.device, &views.scene_sampled));
+                    Result::Ok((target, input))
+                })??;
             self.target = Some(target);
+            self.fxaa_input = fxaa_input;
         }
         let Some(target) = &self.target else {
             unreachable!("target created above")
@@ -344,6 +450,12 @@ impl Renderer {
                 pass.set_bind_group(0, &self.globals_bind_group, &[]);
                 self.meshes.draw(&mut pass);
                 self.lines.draw(&mut pass);
+            }
+            if let (Some(fxaa), Some(input), Some(views)) =
+                (&self.fxaa, &self.fxaa_input, target.post_process_views())
+            {
+                target.copy_scene_to_color(&mut encoder);
+                fxaa.encode(&mut encoder, input, &views.output);
             }
             if readback {
                 target.copy_to_readback(&mut encoder);

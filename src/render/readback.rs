@@ -8,6 +8,9 @@ use crate::{Error, Result};
 /// Colour format of every target: sRGB, so shaders write linear light and images are
 /// display-ready.
 pub const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+/// The non-sRGB view of [`COLOR_FORMAT`] the post-process reads and writes through, so that
+/// it sees the encoded 8-bit values (and copies a pixel unchanged).
+pub const SAMPLED_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 /// Depth format of every target.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Largest accepted image side, the limit every wgpu device guarantees for 2D textures.
@@ -38,17 +41,48 @@ pub struct Target {
     color: wgpu::Texture,
     /// Multisampled colour, resolved into `color`; `None` without MSAA.
     msaa: Option<wgpu::TextureView>,
+    /// With a post-process: the frame the scene is drawn into, read by the post-process
+    /// that writes `color`.
+    post: Option<PostProcessViews>,
     color_view: wgpu::TextureView,
     depth_view: wgpu::TextureView,
     readback: wgpu::Buffer,
 }
 
+/// The views a post-process pass needs: the scene's frame (drawn as [`COLOR_FORMAT`], read as
+/// [`SAMPLED_FORMAT`]) and the target's colour texture written as [`SAMPLED_FORMAT`].
+#[derive(Debug)]
+pub struct PostProcessViews {
+    scene_texture: wgpu::Texture,
+    scene: wgpu::TextureView,
+    pub scene_sampled: wgpu::TextureView,
+    pub output: wgpu::TextureView,
+}
+
 impl Target {
+    /// A target whose scene pass draws with `sample_count` samples straight into (or
+    /// resolved into) the colour texture.
     pub fn new(
         device: &wgpu::Device,
         width: u32,
         height: u32,
         sample_count: u32,
+    ) -> Result<Target> {
+        Target::build(device, width, height, sample_count, false)
+    }
+
+    /// A single-sample target whose scene pass draws into a frame of its own, for a
+    /// post-process pass ([`Target::post_process_views`]) to write the colour texture.
+    pub fn with_post_process(device: &wgpu::Device, width: u32, height: u32) -> Result<Target> {
+        Target::build(device, width, height, 1, true)
+    }
+
+    fn build(
+        device: &wgpu::Device,
+        width: u32,
+        height: u32,
+        sample_count: u32,
+        post_process: bool,
     ) -> Result<Target> {
         check_size(width, height)?;
         let size = wgpu::Extent3d {
@@ -56,7 +90,13 @@ impl Target {
             height,
             depth_or_array_layers: 1,
         };
+        // Colour textures a post-process reads or writes also have a non-sRGB view.
         let texture = |label, format, samples, usage| {
+            let view_formats: &[wgpu::TextureFormat] = if post_process && format == COLOR_FORMAT {
+                &[SAMPLED_FORMAT]
+            } else {
+                &[]
+            };
             device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
                 size,
@@ -65,15 +105,39 @@ impl Target {
                 dimension: wgpu::TextureDimension::D2,
                 format,
                 usage,
-                view_formats: &[],
+                view_formats,
             })
         };
         let color = texture(
             "kneesim color",
             COLOR_FORMAT,
             1,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::COPY_DST,
         );
+        let sampled_view = |texture: &wgpu::Texture| {
+            texture.create_view(&wgpu::TextureViewDescriptor {
+                format: Some(SAMPLED_FORMAT),
+                ..Default::default()
+            })
+        };
+        let post = post_process.then(|| {
+            let scene = texture(
+                "kneesim scene frame",
+                COLOR_FORMAT,
+                1,
+                wgpu::TextureUsages::RENDER_ATTACHMENT
+                    | wgpu::TextureUsages::TEXTURE_BINDING
+                    | wgpu::TextureUsages::COPY_SRC,
+            );
+            PostProcessViews {
+                scene: scene.create_view(&Default::default()),
+                scene_sampled: sampled_view(&scene),
+                output: sampled_view(&color),
+                scene_texture: scene,
+            }
+        });
         let msaa = (sample_count > 1).then(|| {
             texture(
                 "kneesim color msaa",
@@ -103,6 +167,7 @@ impl Target {
             depth_view: depth.create_view(&Default::default()),
             color,
             msaa,
+            post,
             readback,
         })
     }
@@ -112,11 +177,18 @@ impl Target {
         &self.color
     }
 
-    /// The colour attachment clearing to `clear` (linear), resolving MSAA if any.
+    /// The views of the post-process pass, if the target has one.
+    pub fn post_process_views(&self) -> Option<&PostProcessViews> {
+        self.post.as_ref()
+    }
+
+    /// The scene pass's colour attachment clearing to `clear` (linear): the colour texture,
+    /// the multisampled one resolving into it, or the post-process's input frame.
     pub fn color_attachment(&self, clear: wgpu::Color) -> wgpu::RenderPassColorAttachment<'_> {
-        let (view, resolve_target) = match &self.msaa {
-            Some(msaa) => (msaa, Some(&self.color_view)),
-            None => (&self.color_view, None),
+        let (view, resolve_target) = match (&self.msaa, &self.post) {
+            (Some(msaa), _) => (msaa, Some(&self.color_view)),
+            (None, Some(post)) => (&post.scene, None),
+            (None, None) => (&self.color_view, None),
         };
         wgpu::RenderPassColorAttachment {
             view,
@@ -138,6 +210,23 @@ impl Target {
                 store: wgpu::StoreOp::Discard,
             }),
             stencil_ops: None,
+        }
+    }
+
+    /// Record the copy of the post-process's input frame into the colour texture, which the
+    /// post-process then overwrites where it changes a pixel; nothing without a
+    /// post-process.
+    pub fn copy_scene_to_color(&self, encoder: &mut wgpu::CommandEncoder) {
+        if let Some(post) = &self.post {
+            encoder.copy_texture_to_texture(
+                post.scene_texture.as_image_copy(),
+                self.color.as_image_copy(),
+                wgpu::Extent3d {
+                    width: self.width,
+                    height: self.height,
+                    depth_or_array_layers: 1,
+                },
+            );
         }
     }
 
