@@ -1,13 +1,14 @@
 //! Rendering and export of the embedded knee at 1280×720 on whatever adapter the environment
 //! selects: one frame rendered and read back (the loop body of a PNG sequence or a movie),
-//! one exported frame (MSAA 4 and the overlay), and a whole PNG sequence written to disk
-//! (rendering overlapped with parallel PNG encoding), reported in frames per second.
+//! one exported frame (the overlay and each anti-aliasing: FXAA, the default of
+//! `kneesim render`, and 4× MSAA), and a whole PNG sequence written to disk (rendering
+//! overlapped with parallel PNG encoding) for each anti-aliasing, in frames per second.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use kneesim::export::content::{FlexionSweep, FrameMechanics};
 use kneesim::export::frames::SequenceTarget;
 use kneesim::export::render::{FrameRenderer, RenderSettings, render_sequence};
-use kneesim::render::{Camera, FrameState, GpuDevice, Renderer, Scene, View};
+use kneesim::render::{Antialiasing, Camera, FrameState, GpuDevice, Renderer, Scene, View};
 
 /// Frames in the sequence benchmark: one second of movie at 24 fps.
 const SEQUENCE_FRAMES: usize = 24;
@@ -28,14 +29,22 @@ fn frame_1280x720(c: &mut Criterion) {
     let trajectory = mechanics.rigid_flexion(&model, &sweep).unwrap();
     let frames = mechanics.frames_of(&model, &trajectory).unwrap();
     let settings = RenderSettings::default();
+    for antialiasing in [Antialiasing::Fxaa, Antialiasing::Msaa4] {
+        let mut exporter =
+            FrameRenderer::with_antialiasing(&gpu, &model, &frames, &settings, antialiasing)
+                .unwrap();
+        c.bench_function(
+            &format!("export_frame_1280x720_{antialiasing}_overlay"),
+            |b| {
+                b.iter(|| {
+                    exporter
+                        .render(&model, &frames[SEQUENCE_FRAMES / 2])
+                        .unwrap()
+                })
+            },
+        );
+    }
     let mut exporter = FrameRenderer::new(&gpu, &model, &frames, &settings).unwrap();
-    c.bench_function("export_frame_1280x720_msaa4_overlay", |b| {
-        b.iter(|| {
-            exporter
-                .render(&model, &frames[SEQUENCE_FRAMES / 2])
-                .unwrap()
-        })
-    });
     let image = exporter
         .render(&model, &frames[SEQUENCE_FRAMES / 2])
         .unwrap();
@@ -54,14 +63,19 @@ fn frame_1280x720(c: &mut Criterion) {
     let mut group = c.benchmark_group("png_sequence_1280x720");
     group.sample_size(10);
     group.throughput(Throughput::Elements(SEQUENCE_FRAMES as u64));
-    for msaa_samples in [4, 1] {
-        let settings = RenderSettings {
-            msaa_samples,
-            ..settings.clone()
-        };
-        group.bench_function(format!("msaa{msaa_samples}"), |b| {
+    for antialiasing in Antialiasing::ALL {
+        group.bench_function(antialiasing.name(), |b| {
             b.iter(|| {
-                render_sequence(&gpu, &model, &frames, &settings, &target, &|_, _| {}).unwrap()
+                render_sequence(
+                    &gpu,
+                    &model,
+                    &frames,
+                    &settings,
+                    antialiasing,
+                    &target,
+                    &|_, _| {},
+                )
+                .unwrap()
             })
         });
     }

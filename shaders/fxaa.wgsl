@@ -6,12 +6,14 @@
 // ends. The knee's silhouette against the background is the edge that matters. The frame is
 // copied to the output first; this pass writes only the edge pixels.
 //
-// Input and output are bound through `Rgba8Unorm` views of the `Rgba8UnormSrgb` textures, so
-// the values are the sRGB-encoded ones: FXAA's luma and blends are meant for perceptual
-// (gamma-encoded) values, and a copied pixel keeps its exact 8-bit value.
+// Luma (FXAA's edge detection and search) is read through an `Rgba8Unorm` view of the
+// `Rgba8UnormSrgb` frame, i.e. from the sRGB-encoded values, which are perceptual as FXAA
+// expects; the final bilinear re-sample goes through the sRGB view, so that the blend across
+// the edge is in linear light, as a coverage average (MSAA's resolve) is.
 
 @group(0) @binding(0) var frame: texture_2d<f32>;
 @group(0) @binding(1) var bilinear: sampler;
+@group(0) @binding(2) var frame_linear: texture_2d<f32>;
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
@@ -169,5 +171,5 @@ fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     } else {
         final_uv.x += offset * step;
     }
-    return vec4<f32>(textureSampleLevel(frame, bilinear, final_uv, 0.0).rgb, 1.0);
+    return vec4<f32>(textureSampleLevel(frame_linear, bilinear, final_uv, 0.0).rgb, 1.0);
 }

@@ -494,6 +494,14 @@ fn render_argument_errors_come_before_any_work() {
     let (code, _, stderr) = kneesim(&["render", "-o", frames, "--view", "sideways"], &[]);
     assert_eq!(code, 2, "clap's usage error: {stderr}");
     assert!(stderr.contains("unknown view 'sideways'"), "{stderr}");
+    let (code, _, stderr) = kneesim(&["render", "-o", frames, "--aa", "ssaa"], &[]);
+    assert_eq!(code, 2, "clap's usage error: {stderr}");
+    assert!(
+        stderr.contains("unknown anti-aliasing 'ssaa': use one of fxaa, msaa4, off"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = kneesim(&["render", "-o", frames, "--aa", "off", "--msaa", "4"], &[]);
+    assert_eq!(code, 2, "--aa and --msaa conflict: {stderr}");
     assert!(entries(dir.path()).is_empty());
 }
 

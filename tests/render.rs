@@ -10,8 +10,8 @@ use image::{Rgba, RgbaImage};
 use kneesim::model::KneeModel;
 use kneesim::render::scene::{BACKGROUND_SRGB, SLACK_SRGB};
 use kneesim::render::{
-    AdapterChoice, Camera, Colormap, FrameState, GpuDevice, LigamentLine, Material, RenderOptions,
-    Renderer, Scene, View, render_to_image,
+    AdapterChoice, Antialiasing, Camera, Colormap, FrameState, GpuDevice, LigamentLine, Material,
+    RenderOptions, Renderer, Scene, View, render_to_image,
 };
 use kneesim::structures::Structure;
 
@@ -434,6 +434,142 @@ fn msaa_renders_the_same_scene() {
     assert!(near(image.get_pixel(0, 0), BACKGROUND_SRGB, 1));
     assert!(near(image.get_pixel(W / 2, H / 2), SLACK_SRGB, 2));
     assert!(Renderer::with_options(gpu(), &scene, &RenderOptions { msaa_samples: 3 }).is_err());
+}
+
+// --- anti-aliasing --------------------------------------------------------------------------
+
+/// An 8-bit sRGB channel in linear light.
+fn srgb8_linear(c: u8) -> f64 {
+    f64::from(kneesim::render::colormap::srgb_to_linear(
+        f32::from(c) / 255.0,
+    ))
+}
+
+/// `image` box-filtered by `factor` in linear light: the coverage-weighted colour of each
+/// output pixel, `factor`² samples a pixel.
+fn downsample_linear(image: &RgbaImage, factor: u32) -> Vec<[f64; 3]> {
+    let decode = srgb8_linear;
+    let (w, h) = (image.width() / factor, image.height() / factor);
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let mut sum = [0.0; 3];
+            for dy in 0..factor {
+                for dx in 0..factor {
+                    let p = image.get_pixel(x * factor + dx, y * factor + dy);
+                    for (s, &c) in sum.iter_mut().zip(&p.0[..3]) {
+                        *s += decode(c);
+                    }
+                }
+            }
+            out.push(sum.map(|s| s / f64::from(factor * factor)));
+        }
+    }
+    out
+}
+
+/// Whether the 3×3 neighbourhood of (x, y) in `image` is one colour.
+fn uniform_neighbourhood(image: &RgbaImage, x: u32, y: u32) -> bool {
+    let c = image.get_pixel(x, y);
+    (x.saturating_sub(1)..=(x + 1).min(image.width() - 1)).all(|i| {
+        (y.saturating_sub(1)..=(y + 1).min(image.height() - 1)).all(|j| image.get_pixel(i, j) == c)
+    })
+}
+
+#[test]
+fn fxaa_smooths_the_knees_edges_and_leaves_flat_regions_exact() {
+    const FACTOR: u32 = 4;
+    let scene = Scene::from_model(knee());
+    let frame = FrameState::mri_pose(knee());
+    let camera = Camera::framing(View::Lateral, &scene);
+    let render = |antialiasing, w, h| {
+        Renderer::with_antialiasing(gpu(), &scene, antialiasing)
+            .unwrap()
+            .render(&frame, &camera, w, h)
+            .unwrap()
+    };
+    let aliased = render(Antialiasing::Off, W, H);
+    let fxaa = render(Antialiasing::Fxaa, W, H);
+    let msaa = render(Antialiasing::Msaa4, W, H);
+    // The reference: 16 samples a pixel, from a 4× larger aliased render averaged in linear
+    // light (what full coverage anti-aliasing converges to).
+    let reference = downsample_linear(&render(Antialiasing::Off, W * FACTOR, H * FACTOR), FACTOR);
+
+    // Away from edges FXAA copies the pixel exactly: the background stays the background.
+    let mut flat = 0;
+    for (x, y, p) in aliased.enumerate_pixels() {
+        if uniform_neighbourhood(&aliased, x, y) {
+            flat += 1;
+            assert_eq!(fxaa.get_pixel(x, y), p, "({x}, {y}) is in a flat region");
+        }
+    }
+    assert!(flat > (W * H / 2) as usize, "{flat} flat pixels");
+    assert!(near(fxaa.get_pixel(0, 0), BACKGROUND_SRGB, 0));
+
+    // On the silhouette (aliased pixels that are the background next to the knee, or the
+    // knee next to the background) the error against the reference shrinks with FXAA, by
+    // about two thirds of what 4× MSAA takes off.
+    let background = Rgba([
+        BACKGROUND_SRGB[0],
+        BACKGROUND_SRGB[1],
+        BACKGROUND_SRGB[2],
+        255,
+    ]);
+    let mut silhouette = Vec::new();
+    for (x, y, p) in aliased.enumerate_pixels() {
+        let (x0, x1, y0, y1) = (
+            x.saturating_sub(1),
+            (x + 1).min(W - 1),
+            y.saturating_sub(1),
+            (y + 1).min(H - 1),
+        );
+        let mixed = (x0..=x1)
+            .flat_map(|i| (y0..=y1).map(move |j| (i, j)))
+            .any(|(i, j)| (*aliased.get_pixel(i, j) == background) != (*p == background));
+        if mixed {
+            silhouette.push((x, y));
+        }
+    }
+    assert!(
+        silhouette.len() > 200,
+        "{} silhouette pixels",
+        silhouette.len()
+    );
+    let error = |image: &RgbaImage| {
+        silhouette
+            .iter()
+            .map(|&(x, y)| {
+                let p = image.get_pixel(x, y);
+                let r = reference[(y * W + x) as usize];
+                (0..3)
+                    .map(|c| (srgb8_linear(p[c]) - r[c]).abs())
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / silhouette.len() as f64
+    };
+    let (e_off, e_fxaa, e_msaa) = (error(&aliased), error(&fxaa), error(&msaa));
+    eprintln!(
+        "silhouette error (linear, summed over rgb): off {e_off:.4}, fxaa {e_fxaa:.4}, msaa4 {e_msaa:.4}"
+    );
+    // Measured on lavapipe: off 0.070, FXAA 0.050, MSAA 4 0.039.
+    assert!(e_fxaa < 0.8 * e_off, "off {e_off}, fxaa {e_fxaa}");
+    assert!(e_msaa < 0.75 * e_off, "off {e_off}, msaa4 {e_msaa}");
+    assert!(e_fxaa < 1.4 * e_msaa, "msaa4 {e_msaa}, fxaa {e_fxaa}");
+    // Intermediate values: silhouette pixels that are neither the background nor what the
+    // aliased render has there.
+    let blended = silhouette
+        .iter()
+        .filter(|&&(x, y)| {
+            let p = fxaa.get_pixel(x, y);
+            *p != background && p != aliased.get_pixel(x, y)
+        })
+        .count();
+    assert!(
+        blended * 4 > silhouette.len(),
+        "{blended} of {} blended",
+        silhouette.len()
+    );
 }
 
 // --- the embedded knee through flexion ----------------------------------------------------

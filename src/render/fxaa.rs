@@ -2,7 +2,7 @@
 //! one full-screen pass from the frame the scene was drawn into to the target's colour
 //! texture. On a CPU rasteriser it costs a fraction of 4× MSAA (`benches/render.rs`).
 
-use super::readback::SAMPLED_FORMAT;
+use super::readback::{COLOR_FORMAT, PostProcessViews};
 
 /// The FXAA pipeline, its bind group layout and sampler; one per renderer.
 #[derive(Debug)]
@@ -14,24 +14,29 @@ pub(crate) struct Fxaa {
 
 impl Fxaa {
     pub(crate) fn new(device: &wgpu::Device) -> Fxaa {
+        let texture_entry = wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        };
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kneesim fxaa"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: true },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
+                texture_entry,
                 wgpu::BindGroupLayoutEntry {
                     binding: 1,
                     visibility: wgpu::ShaderStages::FRAGMENT,
                     ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
                     count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    ..texture_entry
                 },
             ],
         });
@@ -57,7 +62,7 @@ impl Fxaa {
                 module: &module,
                 entry_point: Some("fs_main"),
                 compilation_options: Default::default(),
-                targets: &[Some(SAMPLED_FORMAT.into())],
+                targets: &[Some(COLOR_FORMAT.into())],
             }),
             multiview_mask: None,
             cache: None,
@@ -76,11 +81,11 @@ impl Fxaa {
         }
     }
 
-    /// The bind group reading `source` (a [`SAMPLED_FORMAT`] view of the scene's frame).
+    /// The bind group reading a target's scene frame.
     pub(crate) fn bind_group(
         &self,
         device: &wgpu::Device,
-        source: &wgpu::TextureView,
+        views: &PostProcessViews,
     ) -> wgpu::BindGroup {
         device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("kneesim fxaa"),
@@ -88,18 +93,22 @@ impl Fxaa {
             entries: &[
                 wgpu::BindGroupEntry {
                     binding: 0,
-                    resource: wgpu::BindingResource::TextureView(source),
+                    resource: wgpu::BindingResource::TextureView(&views.scene_encoded),
                 },
                 wgpu::BindGroupEntry {
                     binding: 1,
                     resource: wgpu::BindingResource::Sampler(&self.sampler),
                 },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: wgpu::BindingResource::TextureView(&views.scene_linear),
+                },
             ],
         })
     }
 
-    /// Record the pass from the frame `source` reads into `output` (a [`SAMPLED_FORMAT`]
-    /// view of the target's colour texture), every pixel written.
+    /// Record the pass from the frame `source` reads into `output` (the target's colour
+    /// texture, already holding a copy of the frame), writing the pixels on edges.
     pub(crate) fn encode(
         &self,
         encoder: &mut wgpu::CommandEncoder,
@@ -113,7 +122,7 @@ impl Fxaa {
                 depth_slice: None,
                 resolve_target: None,
                 ops: wgpu::Operations {
-                    // Every pixel is overwritten; loading costs nothing on a CPU rasteriser.
+                    // The copy of the frame, kept where the pass discards.
                     load: wgpu::LoadOp::Load,
                     store: wgpu::StoreOp::Store,
                 },

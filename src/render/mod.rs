@@ -407,7 +407,7 @@ impl Renderer {
                         .fxaa
                         .as_ref()
                         .zip(target.post_process_views())
-                        .map(|(fxaa, views)| fxaa.bind_group(&self.device, &views.scene_sampled));
+                        .map(|(fxaa, views)| fxaa.bind_group(&self.device, views));
                     Result::Ok((target, input))
                 })??;
             self.target = Some(target);

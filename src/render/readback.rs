@@ -8,9 +8,9 @@ use crate::{Error, Result};
 /// Colour format of every target: sRGB, so shaders write linear light and images are
 /// display-ready.
 pub const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
-/// The non-sRGB view of [`COLOR_FORMAT`] the post-process reads and writes through, so that
-/// it sees the encoded 8-bit values (and copies a pixel unchanged).
-pub const SAMPLED_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+/// The non-sRGB view of [`COLOR_FORMAT`] through which the post-process reads the encoded
+/// 8-bit values.
+pub const ENCODED_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 /// Depth format of every target.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Largest accepted image side, the limit every wgpu device guarantees for 2D textures.
@@ -49,13 +49,14 @@ pub struct Target {
     readback: wgpu::Buffer,
 }
 
-/// The views a post-process pass needs: the scene's frame (drawn as [`COLOR_FORMAT`], read as
-/// [`SAMPLED_FORMAT`]) and the target's colour texture written as [`SAMPLED_FORMAT`].
+/// The views a post-process pass needs: the scene's frame (drawn and read as [`COLOR_FORMAT`],
+/// read as [`ENCODED_FORMAT`]) and the target's colour texture.
 #[derive(Debug)]
 pub struct PostProcessViews {
     scene_texture: wgpu::Texture,
     scene: wgpu::TextureView,
-    pub scene_sampled: wgpu::TextureView,
+    pub scene_encoded: wgpu::TextureView,
+    pub scene_linear: wgpu::TextureView,
     pub output: wgpu::TextureView,
 }
 
@@ -90,13 +91,7 @@ impl Target {
             height,
             depth_or_array_layers: 1,
         };
-        // Colour textures a post-process reads or writes also have a non-sRGB view.
-        let texture = |label, format, samples, usage| {
-            let view_formats: &[wgpu::TextureFormat] = if post_process && format == COLOR_FORMAT {
-                &[SAMPLED_FORMAT]
-            } else {
-                &[]
-            };
+        let texture = |label, format, samples, usage, view_formats: &[wgpu::TextureFormat]| {
             device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(label),
                 size,
@@ -108,6 +103,7 @@ impl Target {
                 view_formats,
             })
         };
+        let no_views: &[wgpu::TextureFormat] = &[];
         let color = texture(
             "kneesim color",
             COLOR_FORMAT,
@@ -115,13 +111,8 @@ impl Target {
             wgpu::TextureUsages::RENDER_ATTACHMENT
                 | wgpu::TextureUsages::COPY_SRC
                 | wgpu::TextureUsages::COPY_DST,
+            no_views,
         );
-        let sampled_view = |texture: &wgpu::Texture| {
-            texture.create_view(&wgpu::TextureViewDescriptor {
-                format: Some(SAMPLED_FORMAT),
-                ..Default::default()
-            })
-        };
         let post = post_process.then(|| {
             let scene = texture(
                 "kneesim scene frame",
@@ -130,11 +121,17 @@ impl Target {
                 wgpu::TextureUsages::RENDER_ATTACHMENT
                     | wgpu::TextureUsages::TEXTURE_BINDING
                     | wgpu::TextureUsages::COPY_SRC,
+                &[ENCODED_FORMAT],
             );
+            let view = scene.create_view(&Default::default());
             PostProcessViews {
-                scene: scene.create_view(&Default::default()),
-                scene_sampled: sampled_view(&scene),
-                output: sampled_view(&color),
+                scene_encoded: scene.create_view(&wgpu::TextureViewDescriptor {
+                    format: Some(ENCODED_FORMAT),
+                    ..Default::default()
+                }),
+                scene_linear: view.clone(),
+                scene: view,
+                output: color.create_view(&Default::default()),
                 scene_texture: scene,
             }
         });
@@ -144,6 +141,7 @@ impl Target {
                 COLOR_FORMAT,
                 sample_count,
                 wgpu::TextureUsages::RENDER_ATTACHMENT,
+                no_views,
             )
             .create_view(&Default::default())
         });
@@ -152,6 +150,7 @@ impl Target {
             DEPTH_FORMAT,
             sample_count,
             wgpu::TextureUsages::RENDER_ATTACHMENT,
+            no_views,
         );
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kneesim readback"),
