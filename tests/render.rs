@@ -572,6 +572,58 @@ fn fxaa_smooths_the_knees_edges_and_leaves_flat_regions_exact() {
     );
 }
 
+#[test]
+fn fxaa_reaches_the_whole_of_a_thick_ligament_line() {
+    // Only a ligament, no mesh: FXAA's region must come from the line and its width alone
+    // (about 13 px each side of its axis here, more than the region's margin).
+    let scene = Scene {
+        ligament_width_mm: 12.0,
+        ..Scene::default()
+    };
+    let frame = FrameState {
+        ligaments: vec![line([-40.0, 0.0, -25.0], [40.0, 0.0, 25.0], 0.0, true)],
+        ..FrameState::default()
+    };
+    let render = |antialiasing| {
+        Renderer::with_antialiasing(gpu(), &scene, antialiasing)
+            .unwrap()
+            .render(&frame, &front_camera(), W, H)
+            .unwrap()
+    };
+    let (aliased, fxaa) = (render(Antialiasing::Off), render(Antialiasing::Fxaa));
+    let background = Rgba([
+        BACKGROUND_SRGB[0],
+        BACKGROUND_SRGB[1],
+        BACKGROUND_SRGB[2],
+        255,
+    ]);
+    let extent = |pixels: &mut dyn Iterator<Item = (u32, u32)>| {
+        pixels.fold([u32::MAX, u32::MAX, 0, 0], |[x0, y0, x1, y1], (x, y)| {
+            [x0.min(x), y0.min(y), x1.max(x), y1.max(y)]
+        })
+    };
+    let line_extent = extent(
+        &mut aliased
+            .enumerate_pixels()
+            .filter(|&(_, _, p)| *p != background)
+            .map(|(x, y, _)| (x, y)),
+    );
+    let changed_extent = extent(
+        &mut fxaa
+            .enumerate_pixels()
+            .filter(|&(x, y, p)| p != aliased.get_pixel(x, y))
+            .map(|(x, y, _)| (x, y)),
+    );
+    // A diagonal line's stair steps run its whole length: FXAA smooths them from end to end.
+    assert!(line_extent[2] - line_extent[0] > W / 4, "{line_extent:?}");
+    for i in 0..4 {
+        assert!(
+            changed_extent[i].abs_diff(line_extent[i]) <= 3,
+            "line {line_extent:?}, pixels FXAA changed {changed_extent:?}"
+        );
+    }
+}
+
 // --- the embedded knee through flexion ----------------------------------------------------
 // Poses from the rigid-flexion hook (anatomy::jcs at 0°, 45°, 90°, the other coordinates held
 // at the MRI pose's) until the solver's passive flexion replaces them.

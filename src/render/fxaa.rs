@@ -108,12 +108,14 @@ impl Fxaa {
     }
 
     /// Record the pass from the frame `source` reads into `output` (the target's colour
-    /// texture, already holding a copy of the frame), writing the pixels on edges.
+    /// texture, already holding a copy of the frame), writing the pixels on edges inside
+    /// `region` (x, y, width, height in px; outside it the frame has no edges).
     pub(crate) fn encode(
         &self,
         encoder: &mut wgpu::CommandEncoder,
         source: &wgpu::BindGroup,
         output: &wgpu::TextureView,
+        region: [u32; 4],
     ) {
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
             label: Some("kneesim fxaa"),
@@ -134,6 +136,8 @@ impl Fxaa {
         });
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, source, &[]);
+        let [x, y, width, height] = region;
+        pass.set_scissor_rect(x, y, width, height);
         pass.draw(0..3, 0..1);
     }
 }

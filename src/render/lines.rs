@@ -25,6 +25,8 @@ pub(crate) struct LineRenderer {
     /// Segments the buffer holds room for.
     capacity: usize,
     count: u32,
+    /// This frame's visible segments' endpoints (world mm).
+    endpoints: Vec<[f32; 3]>,
 }
 
 impl LineRenderer {
@@ -39,6 +41,7 @@ impl LineRenderer {
             instances: instance_buffer(device, capacity),
             capacity,
             count: 0,
+            endpoints: Vec::new(),
         }
     }
 
@@ -65,6 +68,15 @@ impl LineRenderer {
         }
         queue.write_buffer(&self.instances, 0, bytemuck::cast_slice(&instances));
         self.count = instances.len() as u32;
+        self.endpoints = instances
+            .iter()
+            .flat_map(|l| [l.from_mm, l.to_mm])
+            .collect();
+    }
+
+    /// The visible segments' endpoints as of the last update (world mm).
+    pub(crate) fn endpoints(&self) -> &[[f32; 3]] {
+        &self.endpoints
     }
 
     pub(crate) fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {

@@ -30,6 +30,8 @@ struct MeshVertex {
 #[derive(Debug)]
 struct GpuMesh {
     body: usize,
+    /// Corners of the mesh's bounding box in its body's frame.
+    corners: [[f32; 3]; 8],
     vertex_count: usize,
     index_count: u32,
     vertices: wgpu::Buffer,
@@ -95,6 +97,17 @@ impl MeshRenderer {
         Ok(())
     }
 
+    /// The corners of every mesh's bounding box, posed as in the last update (world mm): the
+    /// meshes' image lies in these points' projected hull.
+    pub(crate) fn posed_corners(&self) -> impl Iterator<Item = [f32; 3]> + '_ {
+        self.meshes.iter().flatten().flat_map(|mesh| {
+            let m = mesh.uniform.model;
+            mesh.corners.map(|p| {
+                [0, 1, 2].map(|r| m[0][r] * p[0] + m[1][r] * p[1] + m[2][r] * p[2] + m[3][r])
+            })
+        })
+    }
+
     pub(crate) fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
         pass.set_pipeline(&self.pipeline);
         for mesh in self.meshes.iter().flatten() {
@@ -105,6 +118,23 @@ impl MeshRenderer {
             pass.draw_indexed(0..mesh.index_count, 0, 0..1);
         }
     }
+}
+
+/// The 8 corners of `mesh`'s bounding box (a mesh with triangles has vertices).
+fn box_corners(mesh: &SceneMesh) -> [[f32; 3]; 8] {
+    let b = super::scene::Bounds::of_points(&mesh.vertices).unwrap_or(super::scene::Bounds {
+        min: [0.0; 3],
+        max: [0.0; 3],
+    });
+    std::array::from_fn(|i| {
+        [0, 1, 2].map(|axis| {
+            if i >> axis & 1 == 0 {
+                b.min[axis]
+            } else {
+                b.max[axis]
+            }
+        })
+    })
 }
 
 fn upload(
@@ -176,6 +206,7 @@ fn upload(
     });
     Ok(Some(GpuMesh {
         body: mesh.body,
+        corners: box_corners(mesh),
         vertex_count: n,
         index_count: (mesh.triangles.len() * 3) as u32,
         vertices: buffer(

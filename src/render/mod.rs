@@ -455,7 +455,9 @@ impl Renderer {
                 (&self.fxaa, &self.fxaa_input, target.post_process_views())
             {
                 target.copy_scene_to_color(&mut encoder);
-                fxaa.encode(&mut encoder, input, &views.output);
+                if let Some(region) = self.geometry_region(&globals) {
+                    fxaa.encode(&mut encoder, input, &views.output, region);
+                }
             }
             if readback {
                 target.copy_to_readback(&mut encoder);
@@ -463,6 +465,51 @@ impl Renderer {
             self.queue.submit([encoder.finish()]);
         })?;
         Ok(target)
+    }
+
+    /// The pixels (x, y, width, height) that hold geometry or touch it: the projected hull of
+    /// the posed meshes' bounding boxes and of the ligaments' endpoints, widened by the
+    /// ligaments' half width and a margin; the whole image if a point is behind the eye;
+    /// `None` for an image without geometry. FXAA runs only there: a CPU rasteriser pays its
+    /// per-pixel cost everywhere it runs, edge or not (it executes both sides of a branch).
+    fn geometry_region(&self, globals: &Globals) -> Option<[u32; 4]> {
+        // A pixel next to the geometry is an edge pixel, and FXAA reads one pixel around it.
+        const EDGE_MARGIN_PX: f32 = 3.0;
+        let [width, height] = [globals.viewport[0], globals.viewport[1]];
+        let m = globals.view_proj;
+        let mut lo = [f32::INFINITY; 2];
+        let mut hi = [f32::NEG_INFINITY; 2];
+        // A ligament quad's half width in px is this over the clip w (shaders/lines.wgsl:
+        // width_mm / 2 * proj[1][1] / w * height / 2); its square cap's corner is √2 of it away.
+        let line_half_width = 0.25 * globals.viewport[2] * globals.projection[0] * height;
+        let meshes = self.meshes.posed_corners().map(|p| (p, None));
+        let lines = self
+            .lines
+            .endpoints()
+            .iter()
+            .map(|&p| (p, Some(line_half_width)));
+        for (p, half_width) in meshes.chain(lines) {
+            let clip: [f32; 4] =
+                [0, 1, 2, 3].map(|r| m[0][r] * p[0] + m[1][r] * p[1] + m[2][r] * p[2] + m[3][r]);
+            if clip[3] <= f32::EPSILON {
+                return Some([0, 0, width as u32, height as u32]);
+            }
+            let px = [
+                (clip[0] / clip[3] + 1.0) * 0.5 * width,
+                (1.0 - clip[1] / clip[3]) * 0.5 * height,
+            ];
+            let pad = EDGE_MARGIN_PX
+                + half_width.map_or(0.0, |h| std::f32::consts::SQRT_2 * (h / clip[3]).max(0.5));
+            for axis in 0..2 {
+                lo[axis] = lo[axis].min(px[axis] - pad);
+                hi[axis] = hi[axis].max(px[axis] + pad);
+            }
+        }
+        let x0 = lo[0].floor().clamp(0.0, width) as u32;
+        let y0 = lo[1].floor().clamp(0.0, height) as u32;
+        let x1 = hi[0].ceil().clamp(0.0, width) as u32;
+        let y1 = hi[1].ceil().clamp(0.0, height) as u32;
+        (x1 > x0 && y1 > y0).then(|| [x0, y0, x1 - x0, y1 - y0])
     }
 
     /// Update to `frame` and draw it: the loop body of a PNG sequence or a movie.
