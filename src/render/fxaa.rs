@@ -101,7 +101,7 @@ impl Fxaa {
                 },
                 wgpu::BindGroupEntry {
                     binding: 2,
-                    resource: wgpu::BindingResource::TextureView(&views.scene_linear),
+                    resource: wgpu::BindingResource::TextureView(&views.scene),
                 },
             ],
         })

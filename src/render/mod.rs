@@ -451,12 +451,10 @@ impl Renderer {
                 self.meshes.draw(&mut pass);
                 self.lines.draw(&mut pass);
             }
-            if let (Some(fxaa), Some(input), Some(views)) =
-                (&self.fxaa, &self.fxaa_input, target.post_process_views())
-            {
+            if let (Some(fxaa), Some(input)) = (&self.fxaa, &self.fxaa_input) {
                 target.copy_scene_to_color(&mut encoder);
                 if let Some(region) = self.geometry_region(&globals) {
-                    fxaa.encode(&mut encoder, input, &views.output, region);
+                    fxaa.encode(&mut encoder, input, target.color_view(), region);
                 }
             }
             if readback {

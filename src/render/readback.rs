@@ -49,15 +49,13 @@ pub struct Target {
     readback: wgpu::Buffer,
 }
 
-/// The views a post-process pass needs: the scene's frame (drawn and read as [`COLOR_FORMAT`],
-/// read as [`ENCODED_FORMAT`]) and the target's colour texture.
+/// The frame a post-process reads: drawn and read as [`COLOR_FORMAT`] (`scene`), also read
+/// as [`ENCODED_FORMAT`] (`scene_encoded`).
 #[derive(Debug)]
 pub struct PostProcessViews {
     scene_texture: wgpu::Texture,
-    scene: wgpu::TextureView,
+    pub scene: wgpu::TextureView,
     pub scene_encoded: wgpu::TextureView,
-    pub scene_linear: wgpu::TextureView,
-    pub output: wgpu::TextureView,
 }
 
 impl Target {
@@ -123,15 +121,12 @@ impl Target {
                     | wgpu::TextureUsages::COPY_SRC,
                 &[ENCODED_FORMAT],
             );
-            let view = scene.create_view(&Default::default());
             PostProcessViews {
+                scene: scene.create_view(&Default::default()),
                 scene_encoded: scene.create_view(&wgpu::TextureViewDescriptor {
                     format: Some(ENCODED_FORMAT),
                     ..Default::default()
                 }),
-                scene_linear: view.clone(),
-                scene: view,
-                output: color.create_view(&Default::default()),
                 scene_texture: scene,
             }
         });
@@ -174,6 +169,11 @@ impl Target {
     /// The single-sample colour texture every frame ends in (resolved, with MSAA).
     pub fn color_texture(&self) -> &wgpu::Texture {
         &self.color
+    }
+
+    /// The colour texture's view (the post-process's output).
+    pub fn color_view(&self) -> &wgpu::TextureView {
+        &self.color_view
     }
 
     /// The views of the post-process pass, if the target has one.
