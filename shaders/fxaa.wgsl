@@ -71,9 +71,9 @@ fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     let range_min = min(m, min(min(n, s), min(w, e)));
     let range = range_max - range_min;
     if range < max(EDGE_THRESHOLD_MIN, range_max * EDGE_THRESHOLD_MAX) {
-        // Not an edge: the output already holds this pixel (copied before this pass).
-        // Discarding, rather than returning it, lets a CPU rasteriser skip the rest of the
-        // shader for a whole block of such pixels (llvmpipe runs both sides of a branch).
+        // Not an edge: the output already holds this pixel, copied before this pass, exactly.
+        // (llvmpipe still runs the rest of the shader, masked, for these pixels: the pass is
+        // clipped to the region holding geometry for that reason, src/render/mod.rs.)
         discard;
     }
     let nw = luma(pixel(p, vec2<i32>(-1, -1)).rgb);

@@ -52,8 +52,8 @@ pub struct RenderArgs {
     /// Movie frame rate.
     #[arg(long, default_value_t = 24)]
     pub fps: u32,
-    /// Edge anti-aliasing: fxaa (a post-process on one sample per pixel), msaa4 (4× MSAA,
-    /// about 1.7 times fxaa's time on a CPU rasteriser) or off.
+    /// Edge anti-aliasing: fxaa (a post-process on one sample per pixel), msaa4 (4× MSAA:
+    /// on a CPU rasteriser about twice fxaa's time) or off.
     #[arg(long, default_value_t = Antialiasing::Fxaa)]
     pub aa: Antialiasing,
     /// MSAA samples per pixel, 4 or 1: the same as `--aa msaa4` or `--aa off`.

@@ -1,6 +1,7 @@
-//! Post-process edge anti-aliasing of a single-sample frame (FXAA, `shaders/fxaa.wgsl`):
-//! one full-screen pass from the frame the scene was drawn into to the target's colour
-//! texture. On a CPU rasteriser it costs a fraction of 4× MSAA (`benches/render.rs`).
+//! Post-process edge anti-aliasing of a single-sample frame (FXAA, `shaders/fxaa.wgsl`): the
+//! frame the scene was drawn into is copied to the target's colour texture, then one pass,
+//! clipped to the region that holds geometry, rewrites the pixels on edges. On a CPU
+//! rasteriser it costs a tenth of 4× MSAA's extra time (`benches/render.rs`).
 
 use super::readback::{COLOR_FORMAT, PostProcessViews};
 

@@ -153,7 +153,8 @@ pub enum Antialiasing {
     #[default]
     Off,
     /// One sample per pixel, then FXAA (`shaders/fxaa.wgsl`): on lavapipe a 1280×720 frame
-    /// costs about a third of 4× MSAA's extra time (README, Performance).
+    /// of the knee costs ~8 CPU ms more than [`Antialiasing::Off`], against ~85 for
+    /// [`Antialiasing::Msaa4`] (README, Rendering and export).
     Fxaa,
     /// 4× multisampling, resolved (the only MSAA count lavapipe offers besides 1).
     Msaa4,
