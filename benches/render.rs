@@ -30,9 +30,11 @@ fn frame_1280x720(c: &mut Criterion) {
     let frames = mechanics.frames_of(&model, &trajectory).unwrap();
     let settings = RenderSettings::default();
     for antialiasing in [Antialiasing::Fxaa, Antialiasing::Msaa4] {
-        let mut exporter =
-            FrameRenderer::with_antialiasing(&gpu, &model, &frames, &settings, antialiasing)
-                .unwrap();
+        let settings = RenderSettings {
+            antialiasing,
+            ..RenderSettings::default()
+        };
+        let mut exporter = FrameRenderer::new(&gpu, &model, &frames, &settings).unwrap();
         c.bench_function(
             &format!("export_frame_1280x720_{antialiasing}_overlay"),
             |b| {
@@ -64,18 +66,13 @@ fn frame_1280x720(c: &mut Criterion) {
     group.sample_size(10);
     group.throughput(Throughput::Elements(SEQUENCE_FRAMES as u64));
     for antialiasing in Antialiasing::ALL {
+        let settings = RenderSettings {
+            antialiasing,
+            ..RenderSettings::default()
+        };
         group.bench_function(antialiasing.name(), |b| {
             b.iter(|| {
-                render_sequence(
-                    &gpu,
-                    &model,
-                    &frames,
-                    &settings,
-                    antialiasing,
-                    &target,
-                    &|_, _| {},
-                )
-                .unwrap()
+                render_sequence(&gpu, &model, &frames, &settings, &target, &|_, _| {}).unwrap()
             })
         });
     }

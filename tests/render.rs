@@ -11,7 +11,7 @@ use kneesim::model::KneeModel;
 use kneesim::render::scene::{BACKGROUND_SRGB, SLACK_SRGB};
 use kneesim::render::{
     AdapterChoice, Antialiasing, Camera, Colormap, FrameState, GpuDevice, LigamentLine, Material,
-    RenderOptions, Renderer, Scene, View, render_to_image,
+    Renderer, Scene, View, render_to_image,
 };
 use kneesim::structures::Structure;
 
@@ -428,12 +428,11 @@ fn msaa_renders_the_same_scene() {
         ligaments: vec![line([-40.0, 0.0, 0.0], [40.0, 0.0, 0.0], 0.0, true)],
         ..FrameState::default()
     };
-    let options = RenderOptions { msaa_samples: 4 };
-    let mut renderer = Renderer::with_options(gpu(), &scene, &options).unwrap();
+    let mut renderer = Renderer::with_antialiasing(gpu(), &scene, Antialiasing::Msaa4).unwrap();
     let image = renderer.render(&frame, &front_camera(), W, H).unwrap();
     assert!(near(image.get_pixel(0, 0), BACKGROUND_SRGB, 1));
     assert!(near(image.get_pixel(W / 2, H / 2), SLACK_SRGB, 2));
-    assert!(Renderer::with_options(gpu(), &scene, &RenderOptions { msaa_samples: 3 }).is_err());
+    assert!(Antialiasing::of_msaa_samples(3).is_err());
 }
 
 // --- anti-aliasing --------------------------------------------------------------------------
@@ -643,13 +642,13 @@ fn flexion_frames() -> &'static [FrameContent] {
     })
 }
 
-/// Golden-test settings: no MSAA, no overlay (its own test is in tests/export.rs).
+/// Golden-test settings: no anti-aliasing, no overlay (its own test is in tests/export.rs).
 fn golden_settings(view: View) -> RenderSettings {
     RenderSettings {
         view,
         width: W,
         height: H,
-        msaa_samples: 1,
+        antialiasing: Antialiasing::Off,
         overlay: false,
         ligaments: true,
     }

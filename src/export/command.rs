@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use super::content::{FlexionSweep, solved_flexion};
 use super::frames::{SequenceReport, SequenceTarget, check_target};
 use super::movie::FPS_RANGE;
-use super::render::{RenderSettings, render_trajectory_with};
+use super::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
 use crate::render::{Antialiasing, GpuDevice, View};
 use crate::trajectory::Trajectory;
@@ -120,17 +120,9 @@ pub fn run(
         view: args.view,
         width: args.width,
         height: args.height,
-        msaa_samples: antialiasing.sample_count(),
+        antialiasing,
         overlay: !args.no_overlay,
         ligaments: !args.no_ligaments,
     };
-    render_trajectory_with(
-        &gpu,
-        &model,
-        &trajectory,
-        &settings,
-        antialiasing,
-        &target,
-        progress,
-    )
+    render_trajectory(&gpu, &model, &trajectory, &settings, &target, progress)
 }

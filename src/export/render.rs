@@ -23,9 +23,8 @@ pub struct RenderSettings {
     pub view: View,
     pub width: u32,
     pub height: u32,
-    /// MSAA samples: 4 (smooth edges) or 1 (golden tests). [`FrameRenderer::with_antialiasing`]
-    /// and [`render_trajectory_with`] take an [`Antialiasing`] (FXAA too) in its place.
-    pub msaa_samples: u32,
+    /// Edge smoothing: FXAA by default, MSAA 4, or off (golden tests).
+    pub antialiasing: Antialiasing,
     /// Draw the text and legends.
     pub overlay: bool,
     /// Draw the ligaments.
@@ -38,17 +37,10 @@ impl Default for RenderSettings {
             view: View::Lateral,
             width: 1280,
             height: 720,
-            msaa_samples: 4,
+            antialiasing: Antialiasing::Fxaa,
             overlay: true,
             ligaments: true,
         }
-    }
-}
-
-impl RenderSettings {
-    /// The anti-aliasing `msaa_samples` asks for.
-    pub fn antialiasing(&self) -> Result<Antialiasing> {
-        Antialiasing::of_msaa_samples(self.msaa_samples)
     }
 }
 
@@ -205,24 +197,12 @@ pub struct FrameRenderer {
 }
 
 impl FrameRenderer {
-    /// Upload the model and frame the camera on all of `frames`, anti-aliased as
-    /// `settings.msaa_samples` asks.
+    /// Upload the model and frame the camera on all of `frames`.
     pub fn new(
         gpu: &GpuDevice,
         model: &KneeModel,
         frames: &[FrameContent],
         settings: &RenderSettings,
-    ) -> Result<FrameRenderer> {
-        FrameRenderer::with_antialiasing(gpu, model, frames, settings, settings.antialiasing()?)
-    }
-
-    /// [`FrameRenderer::new`] with `antialiasing` in place of `settings.msaa_samples`.
-    pub fn with_antialiasing(
-        gpu: &GpuDevice,
-        model: &KneeModel,
-        frames: &[FrameContent],
-        settings: &RenderSettings,
-        antialiasing: Antialiasing,
     ) -> Result<FrameRenderer> {
         crate::render::readback::check_size(settings.width, settings.height)?;
         let scales = ColourScales::of_frames(frames);
@@ -235,7 +215,7 @@ impl FrameRenderer {
             .ok_or_else(|| Error::invalid("the model's meshes have no vertices"))?;
         let camera = Camera::preset(settings.view, &bounds, scene.lateral);
         Ok(FrameRenderer {
-            renderer: Renderer::with_antialiasing(gpu, &scene, antialiasing)?,
+            renderer: Renderer::with_antialiasing(gpu, &scene, settings.antialiasing)?,
             scene,
             camera,
             scales,
@@ -272,7 +252,7 @@ impl FrameRenderer {
 }
 
 /// Render every state of `trajectory` (a simulation of `model`) into a PNG sequence (and a
-/// movie) on `gpu`, anti-aliased as `settings.msaa_samples` asks.
+/// movie) on `gpu`: the library function behind `kneesim render`.
 pub fn render_trajectory(
     gpu: &GpuDevice,
     model: &KneeModel,
@@ -281,40 +261,9 @@ pub fn render_trajectory(
     target: &SequenceTarget,
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
-    let antialiasing = settings.antialiasing()?;
-    render_trajectory_with(
-        gpu,
-        model,
-        trajectory,
-        settings,
-        antialiasing,
-        target,
-        progress,
-    )
-}
-
-/// [`render_trajectory`] with `antialiasing` in place of `settings.msaa_samples`: the library
-/// function behind `kneesim render`.
-pub fn render_trajectory_with(
-    gpu: &GpuDevice,
-    model: &KneeModel,
-    trajectory: &Trajectory,
-    settings: &RenderSettings,
-    antialiasing: Antialiasing,
-    target: &SequenceTarget,
-    progress: &dyn Fn(usize, usize),
-) -> Result<SequenceReport> {
     super::frames::check_target(target)?;
     let frames = FrameMechanics::new(model)?.frames_of(model, trajectory)?;
-    render_sequence(
-        gpu,
-        model,
-        &frames,
-        settings,
-        antialiasing,
-        target,
-        progress,
-    )
+    render_sequence(gpu, model, &frames, settings, target, progress)
 }
 
 /// Render `frames` of `model` into a PNG sequence (and a movie) on `gpu`.
@@ -323,13 +272,11 @@ pub fn render_sequence(
     model: &KneeModel,
     frames: &[FrameContent],
     settings: &RenderSettings,
-    antialiasing: Antialiasing,
     target: &SequenceTarget,
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
     super::frames::check_target(target)?;
-    let mut renderer =
-        FrameRenderer::with_antialiasing(gpu, model, frames, settings, antialiasing)?;
+    let mut renderer = FrameRenderer::new(gpu, model, frames, settings)?;
     write_sequence(
         target,
         frames.len(),

@@ -214,19 +214,6 @@ impl std::str::FromStr for Antialiasing {
     }
 }
 
-/// How the renderer draws, as MSAA samples ([`Renderer::with_antialiasing`] offers FXAA too).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct RenderOptions {
-    /// Samples per pixel: 1 (no MSAA; golden tests) or 4.
-    pub msaa_samples: u32,
-}
-
-impl Default for RenderOptions {
-    fn default() -> Self {
-        RenderOptions { msaa_samples: 1 }
-    }
-}
-
 /// Long-lived GPU state for one scene: pipelines, uploaded meshes, a reusable target.
 /// Render many frames with [`Renderer::render`].
 #[derive(Debug)]
@@ -250,19 +237,9 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    /// Upload `scene` and build the pipelines (no MSAA).
+    /// Upload `scene` and build the pipelines, without anti-aliasing (the golden images').
     pub fn new(gpu: &GpuDevice, scene: &Scene) -> Result<Renderer> {
-        Renderer::with_options(gpu, scene, &RenderOptions::default())
-    }
-
-    /// Upload `scene` and build the pipelines for `options.msaa_samples`.
-    pub fn with_options(
-        gpu: &GpuDevice,
-        scene: &Scene,
-        options: &RenderOptions,
-    ) -> Result<Renderer> {
-        let antialiasing = Antialiasing::of_msaa_samples(options.msaa_samples)?;
-        Renderer::with_antialiasing(gpu, scene, antialiasing)
+        Renderer::with_antialiasing(gpu, scene, Antialiasing::Off)
     }
 
     /// Upload `scene` and build the pipelines for `antialiasing`.

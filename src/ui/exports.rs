@@ -16,7 +16,7 @@ use crate::export::frames::SequenceTarget;
 use crate::export::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
 use crate::protocol::{RunStatistics, Simulation, laxity};
-use crate::render::{Camera, FrameState, GpuDevice, RenderOptions, Renderer, Scene, View};
+use crate::render::{Antialiasing, Camera, FrameState, GpuDevice, Renderer, Scene, View};
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
 
@@ -32,8 +32,9 @@ pub const MOVIE_STEM: &str = "knee";
 pub const CSV_DIR: &str = "simulation";
 /// Size of exported sequence frames, px (`kneesim render`'s default).
 pub const SEQUENCE_SIZE_PX: [u32; 2] = [1280, 720];
-/// Samples per pixel of exported images: smooth edges (the interactive view uses 1).
-pub const EXPORT_MSAA: u32 = 4;
+/// Edges of the exported PNG of the 3D view: one still frame, so the best there is (the
+/// interactive view uses none; sequences use `kneesim render`'s default, FXAA).
+pub const VIEW_PNG_ANTIALIASING: Antialiasing = Antialiasing::Msaa4;
 /// Movie frame rate.
 pub const MOVIE_FPS: u32 = 24;
 /// How long the whole-UI PNG waits for the integration's screenshot.
@@ -119,10 +120,8 @@ pub fn view_png(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> 
     Task::spawn("PNG of the 3D view", wake, move |progress| {
         ensure_dir(&input.dir)?;
         progress(0, 1);
-        let options = RenderOptions {
-            msaa_samples: EXPORT_MSAA,
-        };
-        let mut renderer = Renderer::with_options(input.gpu()?, &input.scene, &options)?;
+        let mut renderer =
+            Renderer::with_antialiasing(input.gpu()?, &input.scene, VIEW_PNG_ANTIALIASING)?;
         let [width, height] = input.view_size_px;
         let image = renderer.render(&input.frame, &input.camera, width, height)?;
         let file = input.dir.join(VIEW_PNG);
@@ -151,9 +150,7 @@ pub fn sequence(
             view: input.preset,
             width: SEQUENCE_SIZE_PX[0],
             height: SEQUENCE_SIZE_PX[1],
-            msaa_samples: EXPORT_MSAA,
-            overlay: true,
-            ligaments: true,
+            ..RenderSettings::default()
         };
         let target = SequenceTarget {
             frames_dir: input.dir.join(FRAMES_DIR),
