@@ -146,6 +146,27 @@ pub struct Equilibrium {
     pub residual_moment_nmm: f64,
 }
 
+impl Equilibrium {
+    fn of(evaluation: Evaluation, converged: bool, iterations: u32, evaluations: u32) -> Self {
+        let (rf, rm) = KneeSystem::residuals(&evaluation);
+        Equilibrium {
+            evaluation,
+            converged,
+            iterations,
+            evaluations,
+            residual_force_n: rf,
+            residual_moment_nmm: rm,
+        }
+    }
+}
+
+/// S of the scaled residual r = S Q: 1/tol_M for the two moments, 1/tol_F for the forces,
+/// so that |r_i| ≤ 1 is each tolerance.
+fn residual_scale(options: &SolverOptions) -> Free {
+    let (tf, tm) = (options.force_tolerance_n, options.moment_tolerance_nmm);
+    Free::new(1.0 / tm, 1.0 / tm, 1.0 / tf, 1.0 / tf, 1.0 / tf)
+}
+
 /// Accumulates the wrench on the tibia: the net force and the moment about c.
 struct WrenchSum {
     c: Point3<f64>,
@@ -455,33 +476,22 @@ impl KneeSystem {
         options: &SolverOptions,
     ) -> Result<Equilibrium> {
         let (tf, tm) = (options.force_tolerance_n, options.moment_tolerance_nmm);
-        let scale = Free::new(1.0 / tm, 1.0 / tm, 1.0 / tf, 1.0 / tf, 1.0 / tf);
+        let scale = residual_scale(options);
         let residual = |e: &Evaluation| e.generalised.component_mul(&scale);
         let mut evaluations = 1;
         let mut current = self.evaluate(flexion, start, load)?;
         let mut iterations = 0;
         let mut jacobian = self.jacobian.take();
         let mut fresh = false;
-        let finish = |current: Evaluation, converged, iterations, evaluations| {
-            let (rf, rm) = Self::residuals(&current);
-            Equilibrium {
-                evaluation: current,
-                converged,
-                iterations,
-                evaluations,
-                residual_force_n: rf,
-                residual_moment_nmm: rm,
-            }
-        };
         loop {
             let (rf, rm) = Self::residuals(&current);
             if rf <= tf && rm <= tm {
                 self.jacobian = jacobian;
-                return Ok(finish(current, true, iterations, evaluations));
+                return Ok(Equilibrium::of(current, true, iterations, evaluations));
             }
             if iterations >= options.max_iterations {
                 self.jacobian = jacobian;
-                return Ok(finish(current, false, iterations, evaluations));
+                return Ok(Equilibrium::of(current, false, iterations, evaluations));
             }
             iterations += 1;
             let r0 = residual(&current);
@@ -491,7 +501,7 @@ impl KneeSystem {
                 None => {
                     evaluations += 5;
                     fresh = true;
-                    self.difference_jacobian(flexion, &current, load, options, &scale)?
+                    self.difference_jacobian(flexion, &current, load, options)?
                 }
             };
             // The quasi-Newton step. A rejected trial still tells the secant along it (the
@@ -569,7 +579,7 @@ impl KneeSystem {
     ) -> Result<Equilibrium> {
         let rho_mm = options.max_translation_step_mm / options.max_rotation_step_rad;
         let (tf, tm) = (options.force_tolerance_n, options.moment_tolerance_nmm);
-        let scale = Free::new(1.0 / tm, 1.0 / tm, 1.0 / tf, 1.0 / tf, 1.0 / tf);
+        let scale = residual_scale(options);
         let metric = Free::new(rho_mm * rho_mm, rho_mm * rho_mm, 1.0, 1.0, 1.0);
         let d = Matrix5::from_diagonal(&metric.component_mul(&scale));
         let residual = |e: &Evaluation| e.generalised.component_mul(&scale);
@@ -594,7 +604,7 @@ impl KneeSystem {
             // against its drift (every 8 steps: fewest evaluations over the passive protocol
             // and the laxity tests, measured against 4 and 16).
             if since_fresh >= 8 {
-                j = self.difference_jacobian(flexion, &current, load, options, &scale)?;
+                j = self.difference_jacobian(flexion, &current, load, options)?;
                 evaluations += 5;
                 since_fresh = 0;
             }
@@ -629,28 +639,20 @@ impl KneeSystem {
             }
         }
         let converged = done(&current);
-        let result = if converged { current } else { best };
         self.jacobian = Some(j);
-        let (rf, rm) = Self::residuals(&result);
-        Ok(Equilibrium {
-            evaluation: result,
-            converged,
-            iterations,
-            evaluations,
-            residual_force_n: rf,
-            residual_moment_nmm: rm,
-        })
+        let result = if converged { current } else { best };
+        Ok(Equilibrium::of(result, converged, iterations, evaluations))
     }
 
-    /// The Jacobian of the scaled residual `scale ∘ Q` at `at` by forward differences.
+    /// The Jacobian of the scaled residual S Q at `at` by forward differences.
     fn difference_jacobian(
         &mut self,
         flexion: f64,
         at: &Evaluation,
         load: &ExternalLoad,
         options: &SolverOptions,
-        scale: &Free,
     ) -> Result<Matrix5<f64>> {
+        let scale = &residual_scale(options);
         let r0 = at.generalised.component_mul(scale);
         let mut j = Matrix5::zeros();
         for k in 0..5 {
