@@ -6,10 +6,15 @@
 // ends. The knee's silhouette against the background is the edge that matters. The frame is
 // copied to the output first; this pass writes only the edge pixels.
 //
-// Luma (FXAA's edge detection and search) is read through an `Rgba8Unorm` view of the
-// `Rgba8UnormSrgb` frame, i.e. from the sRGB-encoded values, which are perceptual as FXAA
-// expects; the final bilinear re-sample goes through the sRGB view, so that the blend across
-// the edge is in linear light, as a coverage average (MSAA's resolve) is.
+// Luma (FXAA's edge detection and search) is read from the sRGB-encoded values, which are
+// perceptual as FXAA expects: through an `Rgba8Unorm` view of the `Rgba8UnormSrgb` frame
+// where the backend has view formats (`ENCODED_VIEW`), otherwise (GL, e.g. llvmpipe through
+// EGL) from the linear view, encoded here and interpolated by hand. The final bilinear
+// re-sample goes through the sRGB view, so that the blend across the edge is in linear
+// light, as a coverage average (MSAA's resolve) is.
+
+// Whether `frame` is the encoded view (true) or the linear one.
+override ENCODED_VIEW: bool = true;
 
 @group(0) @binding(0) var frame: texture_2d<f32>;
 @group(0) @binding(1) var bilinear: sampler;
@@ -41,13 +46,30 @@ const SUBPIXEL_QUALITY: f32 = 0.75;
 const SEARCH_STEPS: i32 = 5;
 const SEARCH_STEP_PX = array<f32, 5>(1.5, 2.0, 2.0, 4.0, 8.0);
 
-// Rec. 601 luma weights, as FXAA 3.11 uses (FxaaLuma on RGB).
+// Rec. 601 luma weights, as FXAA 3.11 uses (FxaaLuma on RGB), of the sRGB-encoded colour
+// of a pixel of `frame` (the transfer function of IEC 61966-2-1 where it is linear).
 fn luma(c: vec3<f32>) -> f32 {
-    return dot(c, vec3<f32>(0.299, 0.587, 0.114));
+    var encoded = c;
+    if !ENCODED_VIEW {
+        encoded = select(1.055 * pow(c, vec3<f32>(1.0 / 2.4)) - 0.055, 12.92 * c, c <= vec3<f32>(0.0031308));
+    }
+    return dot(encoded, vec3<f32>(0.299, 0.587, 0.114));
 }
 
+// The luma at `uv`, interpolated bilinearly between the four pixels around it in encoded
+// values: one filtered fetch of the encoded view, or by hand from the linear one
+// (interpolating linear colours instead skews the edge-end test across a high-contrast
+// edge).
 fn luma_at(uv: vec2<f32>) -> f32 {
-    return luma(textureSampleLevel(frame, bilinear, uv, 0.0).rgb);
+    if ENCODED_VIEW {
+        return luma(textureSampleLevel(frame, bilinear, uv, 0.0).rgb);
+    }
+    let f = uv * vec2<f32>(textureDimensions(frame)) - 0.5;
+    let i = vec2<i32>(floor(f));
+    let t = f - floor(f);
+    let top = mix(luma(pixel(i, vec2<i32>(0, 0)).rgb), luma(pixel(i, vec2<i32>(1, 0)).rgb), t.x);
+    let bottom = mix(luma(pixel(i, vec2<i32>(0, 1)).rgb), luma(pixel(i, vec2<i32>(1, 1)).rgb), t.x);
+    return mix(top, bottom, t.y);
 }
 
 // The 8-bit pixel at `p` + `d`, clamped to the image.

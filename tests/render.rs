@@ -572,6 +572,41 @@ fn fxaa_smooths_the_knees_edges_and_leaves_flat_regions_exact() {
 }
 
 #[test]
+fn fxaa_on_gl_matches_fxaa_on_vulkan() {
+    // GL (llvmpipe through EGL) has no view formats, so FXAA reads its luma from the linear
+    // frame and interpolates the encoded values by hand: the picture must be the one the
+    // Vulkan path (an encoded view and one filtered fetch) gives, up to rounding.
+    let gl = GpuDevice::new(&AdapterChoice {
+        backends: wgpu::Backends::GL,
+        name_contains: Some("llvmpipe".into()),
+    })
+    .expect("GL llvmpipe through EGL is part of the test machine");
+    assert_eq!(gl.adapter.backend, wgpu::Backend::Gl);
+    let scene = Scene::from_model(knee());
+    let frame = FrameState::mri_pose(knee());
+    let camera = Camera::framing(View::Lateral, &scene);
+    let render = |gpu: &GpuDevice, antialiasing| {
+        Renderer::with_antialiasing(gpu, &scene, antialiasing)
+            .unwrap()
+            .render(&frame, &camera, W, H)
+            .unwrap()
+    };
+    let (vulkan, on_gl) = (render(gpu(), Antialiasing::Fxaa), render(&gl, Antialiasing::Fxaa));
+    let aliased = render(&gl, Antialiasing::Off);
+    let far = |a: &RgbaImage, b: &RgbaImage, tolerance: u8| {
+        a.pixels()
+            .zip(b.pixels())
+            .filter(|(p, q)| (0..3).any(|c| p[c].abs_diff(q[c]) > tolerance))
+            .count()
+    };
+    // FXAA did something on GL, and the same thing as on Vulkan.
+    let changed = far(&on_gl, &aliased, 2);
+    assert!(changed > 200, "FXAA changed {changed} pixels on GL");
+    let differ = far(&on_gl, &vulkan, 2);
+    assert!(differ * 20 < changed, "{differ} of {changed} edge pixels differ");
+}
+
+#[test]
 fn fxaa_reaches_the_whole_of_a_thick_ligament_line() {
     // Only a ligament, no mesh: FXAA's region must come from the line and its width alone
     // (about 13 px each side of its axis here, more than the region's margin).

@@ -43,12 +43,23 @@ impl GpuDevice {
 
     /// A device on the adapter `choice` names. Logs the adapter to stderr; no matching
     /// adapter is a one-line error.
+    ///
+    /// With every backend allowed, the primary ones (Vulkan, Metal, DX12) are searched first
+    /// and GL only without a match: GL through EGL probes for a Wayland display on start and
+    /// prints an "XDG_RUNTIME_DIR is invalid" line on a headless machine.
     pub fn new(choice: &AdapterChoice) -> Result<GpuDevice> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-            backends: choice.backends,
-            ..wgpu::InstanceDescriptor::new_without_display_handle()
-        });
-        let adapter = pollster::block_on(select_adapter(&instance, choice))?;
+        let search = |backends: wgpu::Backends| {
+            let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+                backends,
+                ..wgpu::InstanceDescriptor::new_without_display_handle()
+            });
+            pollster::block_on(select_adapter(&instance, choice))
+        };
+        let adapter = if choice.backends == wgpu::Backends::all() {
+            search(wgpu::Backends::PRIMARY).or_else(|_| search(choice.backends))?
+        } else {
+            search(choice.backends)?
+        };
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("kneesim render"),

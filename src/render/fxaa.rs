@@ -8,13 +8,16 @@ use super::readback::{COLOR_FORMAT, PostProcessViews};
 /// The FXAA pipeline, its bind group layout and sampler; one per renderer.
 #[derive(Debug)]
 pub(crate) struct Fxaa {
+    /// Whether luma is read through an encoded (`Rgba8Unorm`) view of the frame: the
+    /// backend has view formats (not GL).
+    pub(crate) encoded_view: bool,
     pipeline: wgpu::RenderPipeline,
     layout: wgpu::BindGroupLayout,
     sampler: wgpu::Sampler,
 }
 
 impl Fxaa {
-    pub(crate) fn new(device: &wgpu::Device) -> Fxaa {
+    pub(crate) fn new(device: &wgpu::Device, encoded_view: bool) -> Fxaa {
         let texture_entry = wgpu::BindGroupLayoutEntry {
             binding: 0,
             visibility: wgpu::ShaderStages::FRAGMENT,
@@ -62,7 +65,10 @@ impl Fxaa {
             fragment: Some(wgpu::FragmentState {
                 module: &module,
                 entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &[("ENCODED_VIEW", f64::from(u8::from(encoded_view)))],
+                    ..Default::default()
+                },
                 targets: &[Some(COLOR_FORMAT.into())],
             }),
             multiview_mask: None,
@@ -76,6 +82,7 @@ impl Fxaa {
             ..Default::default()
         });
         Fxaa {
+            encoded_view,
             pipeline,
             layout,
             sampler,
@@ -94,7 +101,9 @@ impl Fxaa {
             entries: &[
                 wgpu::BindGroupEntry {
                     binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&views.scene_encoded),
+                    resource: wgpu::BindingResource::TextureView(
+                        views.scene_encoded.as_ref().unwrap_or(&views.scene),
+                    ),
                 },
                 wgpu::BindGroupEntry {
                     binding: 1,

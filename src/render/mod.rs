@@ -259,7 +259,10 @@ impl Renderer {
             device::checked(&gpu.device, "scene upload and pipeline creation", || {
                 let (globals, bind_group, meshes, lines) =
                     Renderer::create_gpu_state(&gpu.device, scene, sample_count)?;
-                let fxaa = (antialiasing == Antialiasing::Fxaa).then(|| Fxaa::new(&gpu.device));
+                // GL has no view formats (wgpu's DownlevelFlags::VIEW_FORMATS).
+                let encoded_view = gpu.adapter.backend != wgpu::Backend::Gl;
+                let fxaa = (antialiasing == Antialiasing::Fxaa)
+                    .then(|| Fxaa::new(&gpu.device, encoded_view));
                 Result::Ok((globals, bind_group, meshes, lines, fxaa))
             })??;
         let [r, g, b] = srgb8_to_linear(scene.background).map(f64::from);
@@ -372,8 +375,10 @@ impl Renderer {
         {
             let (target, fxaa_input) =
                 device::checked(&self.device, "render target creation", || {
-                    let target = match self.fxaa {
-                        Some(_) => Target::with_post_process(&self.device, width, height)?,
+                    let target = match &self.fxaa {
+                        Some(f) => {
+                            Target::with_post_process(&self.device, width, height, f.encoded_view)?
+                        }
                         None => Target::new(
                             &self.device,
                             width,

@@ -9,7 +9,7 @@ use crate::{Error, Result};
 /// display-ready.
 pub const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 /// The non-sRGB view of [`COLOR_FORMAT`] through which the post-process reads the encoded
-/// 8-bit values.
+/// 8-bit values, where the backend has view formats.
 pub const ENCODED_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
 /// Depth format of every target.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -49,13 +49,13 @@ pub struct Target {
     readback: wgpu::Buffer,
 }
 
-/// The frame a post-process reads: drawn and read as [`COLOR_FORMAT`] (`scene`), also read
-/// as [`ENCODED_FORMAT`] (`scene_encoded`).
+/// The frame a post-process reads: drawn and read as [`COLOR_FORMAT`] (`scene`), and where
+/// the backend allows also as [`ENCODED_FORMAT`] (`scene_encoded`).
 #[derive(Debug)]
 pub struct PostProcessViews {
     scene_texture: wgpu::Texture,
     pub scene: wgpu::TextureView,
-    pub scene_encoded: wgpu::TextureView,
+    pub scene_encoded: Option<wgpu::TextureView>,
 }
 
 impl Target {
@@ -67,13 +67,19 @@ impl Target {
         height: u32,
         sample_count: u32,
     ) -> Result<Target> {
-        Target::build(device, width, height, sample_count, false)
+        Target::build(device, width, height, sample_count, None)
     }
 
     /// A single-sample target whose scene pass draws into a frame of its own, for a
-    /// post-process pass ([`Target::post_process_views`]) to write the colour texture.
-    pub fn with_post_process(device: &wgpu::Device, width: u32, height: u32) -> Result<Target> {
-        Target::build(device, width, height, 1, true)
+    /// post-process pass ([`Target::post_process_views`]) to write the colour texture; with
+    /// `encoded_view` the frame is also viewable as [`ENCODED_FORMAT`].
+    pub fn with_post_process(
+        device: &wgpu::Device,
+        width: u32,
+        height: u32,
+        encoded_view: bool,
+    ) -> Result<Target> {
+        Target::build(device, width, height, 1, Some(encoded_view))
     }
 
     fn build(
@@ -81,7 +87,7 @@ impl Target {
         width: u32,
         height: u32,
         sample_count: u32,
-        post_process: bool,
+        post_process: Option<bool>,
     ) -> Result<Target> {
         check_size(width, height)?;
         let size = wgpu::Extent3d {
@@ -111,7 +117,8 @@ impl Target {
                 | wgpu::TextureUsages::COPY_DST,
             no_views,
         );
-        let post = post_process.then(|| {
+        let post = post_process.map(|encoded_view| {
+            let views: &[wgpu::TextureFormat] = if encoded_view { &[ENCODED_FORMAT] } else { &[] };
             let scene = texture(
                 "kneesim scene frame",
                 COLOR_FORMAT,
@@ -119,13 +126,15 @@ impl Target {
                 wgpu::TextureUsages::RENDER_ATTACHMENT
                     | wgpu::TextureUsages::TEXTURE_BINDING
                     | wgpu::TextureUsages::COPY_SRC,
-                &[ENCODED_FORMAT],
+                views,
             );
             PostProcessViews {
                 scene: scene.create_view(&Default::default()),
-                scene_encoded: scene.create_view(&wgpu::TextureViewDescriptor {
-                    format: Some(ENCODED_FORMAT),
-                    ..Default::default()
+                scene_encoded: encoded_view.then(|| {
+                    scene.create_view(&wgpu::TextureViewDescriptor {
+                        format: Some(ENCODED_FORMAT),
+                        ..Default::default()
+                    })
                 }),
                 scene_texture: scene,
             }
