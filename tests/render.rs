@@ -591,7 +591,10 @@ fn fxaa_on_gl_matches_fxaa_on_vulkan() {
             .render(&frame, &camera, W, H)
             .unwrap()
     };
-    let (vulkan, on_gl) = (render(gpu(), Antialiasing::Fxaa), render(&gl, Antialiasing::Fxaa));
+    let (vulkan, on_gl) = (
+        render(gpu(), Antialiasing::Fxaa),
+        render(&gl, Antialiasing::Fxaa),
+    );
     let aliased = render(&gl, Antialiasing::Off);
     let far = |a: &RgbaImage, b: &RgbaImage, tolerance: u8| {
         a.pixels()
@@ -603,7 +606,10 @@ fn fxaa_on_gl_matches_fxaa_on_vulkan() {
     let changed = far(&on_gl, &aliased, 2);
     assert!(changed > 200, "FXAA changed {changed} pixels on GL");
     let differ = far(&on_gl, &vulkan, 2);
-    assert!(differ * 20 < changed, "{differ} of {changed} edge pixels differ");
+    assert!(
+        differ * 20 < changed,
+        "{differ} of {changed} edge pixels differ"
+    );
 }
 
 #[test]
