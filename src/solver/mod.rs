@@ -147,7 +147,8 @@ pub struct Equilibrium {
 }
 
 impl Equilibrium {
-    fn of(evaluation: Evaluation, converged: bool, iterations: u32, evaluations: u32) -> Self {
+    /// An evaluation as a solve's outcome, its residuals measured.
+    pub fn of(evaluation: Evaluation, converged: bool, iterations: u32, evaluations: u32) -> Self {
         let (rf, rm) = KneeSystem::residuals(&evaluation);
         Equilibrium {
             evaluation,

@@ -16,20 +16,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 
-use nalgebra::{Isometry3, Point3};
-
 use super::live::free_of;
 use crate::Result;
 use crate::analysis::kinematics_csv::Phase;
 use crate::anatomy::frames::BoneFrame;
-use crate::anatomy::jcs::{
-    JointCoordinates, clinical_translations, joint_coordinates, tibia_body_pose,
-};
-use crate::mechanics::contact::{BodyPoses, Compartment, DepthRate, TibiofemoralContact};
-use crate::mechanics::ligament::{LigamentParameters, ligament_state, path_length_mm};
-use crate::model::{Body, KneeModel, Side};
+use crate::anatomy::jcs::{JointCoordinates, joint_coordinates};
+use crate::model::KneeModel;
 use crate::protocol::{PassiveFlexion, ProtocolStep};
-use crate::solver::{KneeSystem, SolverOptions};
+use crate::solver::{Equilibrium, KneeSystem, SolverOptions};
 use crate::trajectory::{
     ContactSummary, ExternalLoad, LigamentSample, ModelFrames, State, Trajectory,
 };
@@ -133,162 +127,57 @@ fn interpolate(a: &State, b: &State, t: f64) -> State {
 
 /// States of prescribed passive flexion: the femur fixed at its MRI pose, the tibia placed by
 /// the joint coordinates of the MRI pose with the flexion replaced (rigid kinematics, no
-/// equilibrium), ligaments and contact evaluated there.
+/// equilibrium), ligaments and contact evaluated there by the solver's own equations, with
+/// the slack lengths of its initial condition (paper Eq. 3, from the 0° pose). The residual
+/// is the solver's out-of-balance at that pose, so `kinematics.csv` means the same whatever
+/// made the states.
 pub struct PrescribedFlexion {
-    side: Side,
-    frames: ModelFrames,
     mri_coordinates: JointCoordinates,
-    ligaments: Vec<PrescribedLigament>,
-    contact: TibiofemoralContact,
-    /// The solver's equations of the same knee with the same slack lengths (both from the
-    /// 0° pose, paper Eq. 3): a prescribed pose's residual is the solver's out-of-balance
-    /// there, so that `kinematics.csv` means the same whatever made the states.
     system: KneeSystem,
 }
 
-/// A model ligament's path (body, MRI-pose point) and its law, `None` when the ligament is
-/// disabled in the model (no force).
-type PrescribedLigament = (Vec<(Body, Point3<f64>)>, Option<LigamentParameters>);
-
 impl PrescribedFlexion {
-    /// Slack lengths from the lengths at 0° flexion (paper Eq. 3: the reference strain is the
-    /// strain at full extension).
     pub fn new(model: &KneeModel) -> Result<PrescribedFlexion> {
-        let side = model.file.side;
         let frames = ModelFrames::of(model)?;
-        let mri_coordinates = joint_coordinates(&frames.femur, &frames.tibia, side)?;
-        let mut source = PrescribedFlexion {
-            side,
-            frames,
+        let mri_coordinates = joint_coordinates(&frames.femur, &frames.tibia, model.file.side)?;
+        let mut system = KneeSystem::new(model)?;
+        system.set_slack_lengths(0.0, &free_of(&mri_coordinates))?;
+        Ok(PrescribedFlexion {
             mri_coordinates,
-            ligaments: Vec::new(),
-            contact: TibiofemoralContact::from_model(model)?,
-            system: KneeSystem::new(model)?,
-        };
-        source
-            .system
-            .set_slack_lengths(0.0, &free_of(&mri_coordinates))?;
-        let extension = source.poses_at(0.0);
-        for ligament in &model.file.ligaments {
-            let path: Vec<_> = ligament
-                .path
-                .iter()
-                .map(|a| (a.body, Point3::from(a.position_mm)))
-                .collect();
-            let params = if ligament.enabled {
-                let length = path_length_mm(&posed_path(&path, &extension));
-                Some(LigamentParameters::from_model(ligament, length)?)
-            } else {
-                None
-            };
-            source.ligaments.push((path, params));
-        }
-        Ok(source)
-    }
-
-    fn coordinates_at(&self, flexion_deg: f64) -> JointCoordinates {
-        JointCoordinates {
-            flexion: flexion_deg.to_radians(),
-            ..self.mri_coordinates
-        }
-    }
-
-    fn poses_at(&self, flexion_deg: f64) -> BodyPoses {
-        let femur = Isometry3::identity();
-        let tibia = tibia_body_pose(
-            &femur,
-            &self.frames.femur,
-            &self.frames.tibia,
-            &self.coordinates_at(flexion_deg),
-            self.side,
-        );
-        BodyPoses { femur, tibia }
+            system,
+        })
     }
 
     /// The state at `flexion_deg`, numbered `step`.
     pub fn state(&mut self, step: usize, flexion_deg: f64) -> Result<State> {
-        let coordinates = self.coordinates_at(flexion_deg);
-        let poses = self.poses_at(flexion_deg);
-        let ligaments = self
-            .ligaments
-            .iter()
-            .map(|(path, params)| {
-                let points = posed_path(path, &poses);
-                Ok(match params {
-                    Some(params) => {
-                        let s = ligament_state(&points, params)?;
-                        LigamentSample {
-                            length_mm: s.length_mm,
-                            strain: s.strain,
-                            force_n: s.force_n,
-                        }
-                    }
-                    None => LigamentSample {
-                        length_mm: path_length_mm(&points),
-                        ..LigamentSample::default()
-                    },
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let femur_frame = self.frames.femur.transformed(&poses.femur);
-        let tibia_frame = self.frames.tibia.transformed(&poses.tibia);
-        let clinical = clinical_translations(&femur_frame, &tibia_frame)?;
-        let patches = self.contact.evaluate(
-            &poses,
-            &tibia_frame.origin,
-            [DepthRate::Static, DepthRate::Static],
-        )?;
-        let contact = Compartment::ALL.map(|c| {
-            let p = &patches[c.index()];
-            ContactSummary {
-                force_n: p.force_on_tibia_n.norm(),
-                max_penetration_mm: p.max_penetration_mm,
-                area_mm2: p.contact_area_mm2,
-                centre_of_pressure_mm: p.centre_of_pressure_mm,
-            }
-        });
-        let penetration = Compartment::ALL.map(|c| {
-            patches[c.index()]
-                .penetration_mm
-                .iter()
-                .map(|&d| d as f32)
-                .collect()
-        });
-        // The generalised forces the prescribed pose leaves unbalanced (no external load).
-        let unbalanced = self.system.evaluate(
-            coordinates.flexion,
-            &free_of(&coordinates),
-            &ExternalLoad::default(),
-        )?;
-        let (residual_force_n, residual_moment_nmm) = KneeSystem::residuals(&unbalanced);
+        let coordinates = JointCoordinates {
+            flexion: flexion_deg.to_radians(),
+            ..self.mri_coordinates
+        };
+        let load = ExternalLoad::default();
+        let evaluation =
+            self.system
+                .evaluate(coordinates.flexion, &free_of(&coordinates), &load)?;
+        // Prescribed, not solved: no equilibrium, no iterations.
+        let mut state = self
+            .system
+            .state(&Equilibrium::of(evaluation, false, 0, 1), &load)?;
+        // The solver hinges the femur (paper Figure 5b); here it stays where it was imaged.
+        let back = self.system.femur_pose(coordinates.flexion).inverse();
+        state.femur_frame = state.femur_frame.transformed(&back);
+        state.tibia_frame = state.tibia_frame.transformed(&back);
+        for c in &mut state.contact {
+            c.centre_of_pressure_mm = c.centre_of_pressure_mm.map(|p| back * p);
+        }
+        state.iterations = 0;
         Ok(State {
             step,
             cycle: 1,
             phase: Phase::Flexing,
             coordinates,
-            clinical,
-            femur_frame,
-            tibia_frame,
-            ligaments,
-            contact,
-            penetration_mm: Some(penetration),
-            load: ExternalLoad::default(),
-            // Prescribed, not solved: no equilibrium, no iterations.
-            converged: false,
-            iterations: 0,
-            residual_force_n,
-            residual_moment_nmm,
+            ..state
         })
     }
-}
-
-fn posed_path(path: &[(Body, Point3<f64>)], poses: &BodyPoses) -> Vec<Point3<f64>> {
-    path.iter()
-        .map(|(body, p)| match body {
-            Body::Femur => poses.femur * p,
-            Body::Tibia | Body::Fibula => poses.tibia * p,
-        })
-        .collect()
 }
 
 /// `count` flexion angles from `from_deg` to `to_deg`, both included.
@@ -504,7 +393,8 @@ impl std::fmt::Debug for Worker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Rotation3, Vector3};
+    use crate::model::Side;
+    use nalgebra::{Point3, Rotation3, Vector3};
 
     fn state(step: usize, flexion_deg: f64, force_n: f64) -> State {
         let frame = |z: f64| BoneFrame {
