@@ -4,6 +4,9 @@
 //! end to end from a simulation directory.
 #![cfg(feature = "gui")]
 
+mod common;
+use common::{gpu, knee};
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -15,28 +18,11 @@ use kneesim::export::overlay::rgb;
 use kneesim::export::render::{
     ColourScales, FrameRenderer, RenderSettings, frame_overlay, render_trajectory,
 };
-use kneesim::model::KneeModel;
-use kneesim::render::{AdapterChoice, Colormap, GpuDevice, View};
+use kneesim::render::{Colormap, View};
 use kneesim::trajectory::Trajectory;
 
 const W: u32 = 160;
 const H: u32 = 120;
-
-fn gpu() -> &'static GpuDevice {
-    static GPU: OnceLock<GpuDevice> = OnceLock::new();
-    GPU.get_or_init(|| {
-        GpuDevice::new(&AdapterChoice {
-            name_contains: Some("llvmpipe".into()),
-            ..AdapterChoice::default()
-        })
-        .expect("the CPU rasteriser (Mesa llvmpipe) is needed for export tests")
-    })
-}
-
-fn knee() -> &'static KneeModel {
-    static KNEE: OnceLock<KneeModel> = OnceLock::new();
-    KNEE.get_or_init(|| kneesim::import::embedded_model().unwrap().0)
-}
 
 /// Rigid flexion of the embedded knee at 0°, 45° and 90°.
 fn three_states() -> &'static Trajectory {

@@ -3,11 +3,13 @@
 //! validation with naga, and golden images.
 #![cfg(feature = "gui")]
 
+mod common;
+use common::{gpu, knee};
+
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use image::{Rgba, RgbaImage};
-use kneesim::model::KneeModel;
 use kneesim::render::scene::{BACKGROUND_SRGB, SLACK_SRGB};
 use kneesim::render::{
     AdapterChoice, Antialiasing, Camera, Colormap, FrameState, GpuDevice, LigamentLine, Material,
@@ -17,26 +19,6 @@ use kneesim::structures::Structure;
 
 const W: u32 = 320;
 const H: u32 = 240;
-
-/// One device per test binary, pinned to the CPU rasteriser so goldens compare: the first
-/// adapter whose name contains "llvmpipe" (Vulkan lavapipe before GL llvmpipe; `WGPU_BACKEND`
-/// still narrows the backends).
-fn gpu() -> &'static GpuDevice {
-    static GPU: OnceLock<GpuDevice> = OnceLock::new();
-    GPU.get_or_init(|| {
-        GpuDevice::new(&AdapterChoice {
-            name_contains: Some("llvmpipe".into()),
-            ..AdapterChoice::default()
-        })
-        .expect("the CPU rasteriser (Mesa llvmpipe) is needed for render tests")
-    })
-}
-
-/// The embedded knee, imported once per test binary (a few seconds).
-fn knee() -> &'static KneeModel {
-    static KNEE: OnceLock<KneeModel> = OnceLock::new();
-    KNEE.get_or_init(|| kneesim::import::embedded_model().unwrap().0)
-}
 
 // --- golden images ------------------------------------------------------------------------
 

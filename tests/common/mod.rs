@@ -4,6 +4,29 @@
 use kneesim::mesh::TriMesh;
 use kneesim::model::{FrameEntry, KneeModel, Side};
 use nalgebra::{Point3, Vector3};
+use std::sync::OnceLock;
+
+/// The embedded knee, imported once per test binary (a few seconds).
+pub fn knee() -> &'static KneeModel {
+    static KNEE: OnceLock<KneeModel> = OnceLock::new();
+    KNEE.get_or_init(|| kneesim::import::embedded_model().unwrap().0)
+}
+
+/// One device per test binary, pinned to the CPU rasteriser so that pictures compare: the
+/// first adapter whose name contains "llvmpipe" (Vulkan lavapipe before GL llvmpipe;
+/// `WGPU_BACKEND` still narrows the backends).
+#[cfg(feature = "gui")]
+pub fn gpu() -> &'static kneesim::render::GpuDevice {
+    use kneesim::render::{AdapterChoice, GpuDevice};
+    static GPU: OnceLock<GpuDevice> = OnceLock::new();
+    GPU.get_or_init(|| {
+        GpuDevice::new(&AdapterChoice {
+            name_contains: Some("llvmpipe".into()),
+            ..AdapterChoice::default()
+        })
+        .expect("the CPU rasteriser (Mesa llvmpipe) is needed for the render tests")
+    })
+}
 
 /// The model carried by a point map (and its linear part for directions); `mirror` reverses
 /// the triangles (so the meshes stay outward), flips the side and keeps the frames
