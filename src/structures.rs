@@ -66,11 +66,9 @@ impl Structure {
     pub fn is_required(self) -> bool {
         matches!(
             self,
-            Structure::Femur
-                | Structure::Tibia
-                | Structure::FemoralCartilage
-                | Structure::MedialTibialCartilage
-                | Structure::LateralTibialCartilage
+            // A tibial plate may be missing: the tibia stands in for it
+            // ([`crate::anatomy::plates`]).
+            Structure::Femur | Structure::Tibia | Structure::FemoralCartilage
         )
     }
 

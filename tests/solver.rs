@@ -8,7 +8,7 @@ use kneesim::mechanics::contact::Compartment;
 use kneesim::model::{ContactLaw, GravityParameters, KneeModel, Side};
 use kneesim::protocol::{PassiveFlexion, Simulation, passive_flexion};
 use kneesim::solver::{Free, KneeSystem, SolverOptions, free_of};
-use kneesim::trajectory::{ExternalLoad, State, Trajectory};
+use kneesim::trajectory::{ExternalLoad, ModelFrames, State, Trajectory};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::sync::OnceLock;
 
@@ -240,6 +240,76 @@ fn gravity_is_the_shanks_weight_at_its_centre_of_mass() {
     assert!((a.force_n - b.force_n).norm() < 1e-9);
     // 39 N along −y: far from nothing.
     assert!(load.moment_nmm.norm() > 7000.0);
+}
+
+#[test]
+fn a_compartment_without_cartilage_meets_the_tibias_bone() {
+    // The embedded knee segmented without its medial tibial cartilage (worn through, say):
+    // the import still finds the side, frames and attachments; and with the plate gone the
+    // medial femoral condyle bears on the tibia's own plateau, 2–3 mm lower: the knee goes
+    // into varus.
+    let volume = kneesim::import::embedded_volume().unwrap();
+    let labels = kneesim::structures::LabelMapping::default()
+        .with_overrides("medial_tibial_cartilage=none,patellar_cartilage=none")
+        .unwrap();
+    let (worn, report) = kneesim::import::build_model(
+        &volume,
+        "worn",
+        &kneesim::import::ImportOptions {
+            labels,
+            ..Default::default()
+        },
+        &|_, _| {},
+    )
+    .unwrap();
+    assert!(
+        worn.mesh(kneesim::structures::Structure::MedialTibialCartilage)
+            .is_none()
+    );
+    assert_eq!(worn.file.side, Side::Right, "{}", report.side_method);
+    let (a, b) = (
+        ModelFrames::of(model()).unwrap(),
+        ModelFrames::of(&worn).unwrap(),
+    );
+    // The frames move a little: the bone's upper surface is not the cartilage's footprint,
+    // and the plates set the knee's medial–lateral direction (measured: the tibial origin
+    // 3.4 mm, the tibial X axis 6.1°, the femoral X axis 2.9°).
+    let frame_gap = |x: &kneesim::anatomy::frames::BoneFrame,
+                     y: &kneesim::anatomy::frames::BoneFrame| {
+        let angle = [x.axis_x().angle(&y.axis_x()), x.axis_z().angle(&y.axis_z())];
+        (
+            (x.origin - y.origin).norm(),
+            angle[0].max(angle[1]).to_degrees(),
+        )
+    };
+    for (x, y) in [(&a.femur, &b.femur), (&a.tibia, &b.tibia)] {
+        let (mm, deg) = frame_gap(x, y);
+        assert!(mm < 5.0 && deg < 8.0, "{mm} mm, {deg}°");
+    }
+    // The mechanics alone: the intact model's frames and attachments, its medial plate gone.
+    let plate = kneesim::structures::Structure::MedialTibialCartilage;
+    let mut bare = model().clone();
+    bare.meshes.remove(&plate);
+    bare.file.structures.remove(&plate);
+    let intact = passive_flexion(model(), &short(), &SolverOptions::default(), |_| {}).unwrap();
+    let sim = passive_flexion(&bare, &short(), &SolverOptions::default(), |_| {}).unwrap();
+    assert!(sim.statistics.not_converged.is_empty(), "{}", sim.report());
+    let medial = Compartment::Medial.index();
+    let (i0, w0) = (&intact.trajectory.states[0], &sim.trajectory.states[0]);
+    println!(
+        "at 0°: medial contact intact {:.1} N, on bone {:.1} N; abduction intact {:.2}°, on bone {:.2}°",
+        i0.contact[medial].force_n,
+        w0.contact[medial].force_n,
+        i0.coordinates.abduction_deg(),
+        w0.coordinates.abduction_deg()
+    );
+    // At extension, where the ligaments press the joint together, the medial condyle bears
+    // on the bone (measured 63 N, 195 N on cartilage) and the knee stands in more varus
+    // (measured 1.2°). Past ~20° the medial side opens: nothing presses it onto the lower
+    // plateau (the pseudo-laxity of a knee with medial cartilage loss).
+    assert!(w0.contact[medial].force_n > 10.0);
+    assert!(w0.contact[medial].force_n < i0.contact[medial].force_n);
+    assert!(w0.coordinates.abduction_deg() < i0.coordinates.abduction_deg() - 0.5);
 }
 
 #[test]

@@ -484,15 +484,16 @@ fn top_band_mean<'a>(
 }
 
 /// Detect the landmarks, the shaft axes and the bone frames of a knee (method in the module
-/// doc). Needs the femur, the tibia and both tibial cartilage plates.
+/// doc). Needs the femur, the tibia and a tibial cartilage plate or the fibula ([`super::plates`]).
 pub fn detect_landmarks(
     meshes: &BTreeMap<Structure, TriMesh>,
     side: Side,
 ) -> Result<DetectedAnatomy> {
     let femur = required(meshes, Structure::Femur)?;
     let tibia = required(meshes, Structure::Tibia)?;
-    let medial_plate = required(meshes, Structure::MedialTibialCartilage)?;
-    let lateral_plate = required(meshes, Structure::LateralTibialCartilage)?;
+    // The plates, or their bone stand-ins where the segmentation has no cartilage.
+    let medial_plate = &*super::plates::tibial_plate(meshes, Structure::MedialTibialCartilage)?;
+    let lateral_plate = &*super::plates::tibial_plate(meshes, Structure::LateralTibialCartilage)?;
     let c_femur = femur.surface_centroid();
     let c_tibia = tibia.surface_centroid();
     let c_medial = medial_plate.surface_centroid();

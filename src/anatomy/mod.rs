@@ -6,4 +6,5 @@ pub mod atlas;
 pub mod frames;
 pub mod jcs;
 pub mod landmarks;
+pub mod plates;
 pub mod side;

@@ -28,8 +28,14 @@ pub fn detect_side(meshes: &BTreeMap<Structure, TriMesh>) -> Option<SideDetectio
     let centroid = |s: Structure| meshes.get(&s).map(|m| m.surface_centroid().coords);
     let femur = centroid(Structure::Femur)?;
     let tibia = centroid(Structure::Tibia)?;
-    let medial = centroid(Structure::MedialTibialCartilage)?;
-    let lateral = centroid(Structure::LateralTibialCartilage)?;
+    // The plates, or their bone stand-ins ([`super::plates`]).
+    let plate = |s: Structure| {
+        super::plates::tibial_plate(meshes, s)
+            .ok()
+            .map(|m| m.surface_centroid().coords)
+    };
+    let medial = plate(Structure::MedialTibialCartilage)?;
+    let lateral = plate(Structure::LateralTibialCartilage)?;
     let superior = (femur - tibia).try_normalize(1e-9)?;
     let lateral_dir = reject(lateral - medial, &superior)?;
     let (anterior, method) = if let Some(patella) = centroid(Structure::Patella) {

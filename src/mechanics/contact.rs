@@ -366,6 +366,11 @@ impl TibiofemoralContact {
     /// [`DEFAULT_COMBINED_THICKNESS_MM`]. The meshes stay as the model stores them (MRI world
     /// mm), so each body's frame is the imaged pose: identity poses reproduce the MRI.
     pub fn from_model(model: &KneeModel) -> Result<Self> {
+        // A compartment without cartilage meets the tibia's own surface there.
+        let plate = |c: Compartment| {
+            crate::anatomy::plates::tibial_plate(&model.meshes, c.structure())
+                .map(|m| m.into_owned())
+        };
         let mesh = |s: Structure| {
             model
                 .mesh(s)
@@ -374,8 +379,8 @@ impl TibiofemoralContact {
         };
         Self::new(
             mesh(Structure::FemoralCartilage)?,
-            mesh(Compartment::Medial.structure())?,
-            mesh(Compartment::Lateral.structure())?,
+            plate(Compartment::Medial)?,
+            plate(Compartment::Lateral)?,
             model.file.contact.clone(),
             DEFAULT_COMBINED_THICKNESS_MM,
         )
