@@ -66,9 +66,9 @@ impl Structure {
     pub fn is_required(self) -> bool {
         matches!(
             self,
-            // A tibial plate may be missing: the tibia stands in for it
+            // A cartilage may be missing: its bone stands in for it
             // ([`crate::anatomy::plates`]).
-            Structure::Femur | Structure::Tibia | Structure::FemoralCartilage
+            Structure::Femur | Structure::Tibia
         )
     }
 

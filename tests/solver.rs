@@ -310,6 +310,26 @@ fn a_compartment_without_cartilage_meets_the_tibias_bone() {
     assert!(w0.contact[medial].force_n > 10.0);
     assert!(w0.contact[medial].force_n < i0.contact[medial].force_n);
     assert!(w0.coordinates.abduction_deg() < i0.coordinates.abduction_deg() - 0.5);
+
+    // Without the femoral cartilage both plates meet the femur's bone: the tibia rises by
+    // about that cartilage's thickness (1.5–3 mm, Eckstein et al. 2001) at extension.
+    let femoral = kneesim::structures::Structure::FemoralCartilage;
+    let mut bare = model().clone();
+    bare.meshes.remove(&femoral);
+    bare.file.structures.remove(&femoral);
+    let sim = passive_flexion(&bare, &short(), &SolverOptions::default(), |_| {}).unwrap();
+    // The slack lengths come from the imaged joint, cartilage included, so the bones closing
+    // that gap slacken every ligament: at 20–30° nothing is taut and those steps are marked
+    // (the pseudo-laxity of lost cartilage); extension is held.
+    let b0 = &sim.trajectory.states[0];
+    assert!(b0.converged, "{}", sim.report());
+    let rise = b0.coordinates.s3_mm - i0.coordinates.s3_mm;
+    println!(
+        "without femoral cartilage at 0°: the tibia {rise:.2} mm higher, contact {:?}",
+        b0.contact.map(|c| c.force_n)
+    );
+    assert!(b0.contact.iter().all(|c| c.force_n > 10.0));
+    assert!((0.5..4.0).contains(&rise), "{rise} mm");
 }
 
 #[test]

@@ -1,7 +1,8 @@
-//! The tibial articular surface of each compartment: its cartilage plate, or, where the
-//! segmentation has none (cartilage worn through to bone, or not labelled), the tibia's own
-//! proximal surface on that side (issue 4: "a compartment without cartilage falls back to
-//! bone"). The contact, the side detection and the landmarks all take the plates from here.
+//! The articular surfaces of the tibiofemoral joint: the femoral cartilage and each
+//! compartment's tibial plate, or, where the segmentation has none (cartilage worn through
+//! to bone, or not labelled), the bone: the femur, and the tibia's own proximal surface on
+//! that side (issue 4: "a compartment without cartilage falls back to bone"). The contact,
+//! the side detection and the landmarks all take the surfaces from here.
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
@@ -30,6 +31,14 @@ const CENTRE_GAP_MM: f64 = 3.0;
 /// Arthritis Rheum 44(10): 1.5–3 mm), not the plateau's rim beyond it.
 const UNDER_CONDYLE_MM: f64 = 6.0;
 
+/// The femoral cartilage, or the femur where the model has none.
+pub fn femoral_surface(meshes: &BTreeMap<Structure, TriMesh>) -> Result<&TriMesh> {
+    meshes
+        .get(&Structure::FemoralCartilage)
+        .or_else(|| meshes.get(&Structure::Femur))
+        .ok_or_else(|| Error::invalid("no femoral cartilage and no femur"))
+}
+
 /// The plate `plate` (medial or lateral tibial cartilage) as the model has it, or built from
 /// the tibia's proximal surface on that side when it has none.
 pub fn tibial_plate(
@@ -50,7 +59,12 @@ pub fn tibial_plate(
             .ok_or_else(|| Error::invalid(format!("no {plate} and no {s} to stand in for it")))
     };
     let (femur, tibia) = (get(Structure::Femur)?, get(Structure::Tibia)?);
-    let near_femur = Proximity::new(get(Structure::FemoralCartilage)?, UNDER_CONDYLE_MM);
+    // Under the condyle: near the femoral cartilage, or, without it, near the femur by its
+    // thickness more (Eckstein et al. 2001: about as thick as the tibia's).
+    let under = match meshes.get(&Structure::FemoralCartilage) {
+        Some(cartilage) => Proximity::new(cartilage, UNDER_CONDYLE_MM),
+        None => Proximity::new(femur, 2.0 * UNDER_CONDYLE_MM),
+    };
     let superior = (femur.surface_centroid() - tibia.surface_centroid())
         .try_normalize(1e-9)
         .ok_or_else(|| Error::invalid("the femur's and tibia's centroids coincide"))?;
@@ -78,7 +92,7 @@ pub fn tibial_plate(
     let on_side = |p: &Point3<f64>| {
         height(p) >= top - PLATEAU_BAND_MM
             && lateral_sign * (p - centre).dot(&lateral) >= CENTRE_GAP_MM
-            && near_femur.within(p)
+            && under.within(p)
     };
     let mut index = vec![u32::MAX; tibia.vertices.len()];
     let mut vertices = Vec::new();

@@ -35,9 +35,9 @@
 
 pub mod proximity;
 
+use crate::Result;
 use crate::model::{ContactLaw, ContactParameters, KneeModel};
 use crate::structures::Structure;
-use crate::{Error, Result};
 use nalgebra::{Isometry3, Point3, Vector3};
 pub use proximity::{CartilagePlate, CartilageSurface};
 
@@ -366,19 +366,13 @@ impl TibiofemoralContact {
     /// [`DEFAULT_COMBINED_THICKNESS_MM`]. The meshes stay as the model stores them (MRI world
     /// mm), so each body's frame is the imaged pose: identity poses reproduce the MRI.
     pub fn from_model(model: &KneeModel) -> Result<Self> {
-        // A compartment without cartilage meets the tibia's own surface there.
+        // A compartment without cartilage meets the bone there.
         let plate = |c: Compartment| {
             crate::anatomy::plates::tibial_plate(&model.meshes, c.structure())
                 .map(|m| m.into_owned())
         };
-        let mesh = |s: Structure| {
-            model
-                .mesh(s)
-                .cloned()
-                .ok_or_else(|| Error::invalid(format!("the model has no {s} mesh")))
-        };
         Self::new(
-            mesh(Structure::FemoralCartilage)?,
+            crate::anatomy::plates::femoral_surface(&model.meshes)?.clone(),
             plate(Compartment::Medial)?,
             plate(Compartment::Lateral)?,
             model.file.contact.clone(),
