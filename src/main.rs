@@ -248,6 +248,13 @@ enum SideArg {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    #[cfg(feature = "gui")]
+    let opens_a_window = matches!(cli.command, Some(Command::View(_)));
+    #[cfg(not(feature = "gui"))]
+    let opens_a_window = false;
+    if !opens_a_window {
+        quiet_wayland_probe();
+    }
     let result = match cli.command {
         None => main_job(),
         Some(Command::Import(args)) => run_import(&args).map(|_| ()),
@@ -278,6 +285,21 @@ fn main() -> ExitCode {
 }
 
 /// The main job on the embedded knee: import it, then run the paper's passive flexion.
+/// On a headless machine (no `XDG_RUNTIME_DIR`, no `WAYLAND_DISPLAY`) no Wayland compositor
+/// can be reached, yet the GPU drivers still try, and libwayland then prints "error:
+/// XDG_RUNTIME_DIR is invalid or not set in the environment." for each try: alarming lines in
+/// the output of a run that works. An absolute `WAYLAND_DISPLAY` that does not exist makes
+/// the try fail silently (libwayland checks the runtime directory only for relative names).
+/// Not for `kneesim view`, which reads `WAYLAND_DISPLAY` to find a display.
+fn quiet_wayland_probe() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none()
+        && std::env::var_os("WAYLAND_DISPLAY").is_none()
+    {
+        // SAFETY: called first in main, before any other thread exists.
+        unsafe { std::env::set_var("WAYLAND_DISPLAY", "/nonexistent/kneesim-headless") };
+    }
+}
+
 fn main_job() -> Result<()> {
     let root = PathBuf::from("kneesim-out");
     let model_dir = root.join("model");
