@@ -45,6 +45,28 @@ fn small_settings() -> RenderSettings {
     }
 }
 
+/// Frames in `dir/frames` and the movie `dir/NAME` at `fps`.
+fn movie_target(dir: &Path, name: &str, fps: u32) -> SequenceTarget {
+    SequenceTarget {
+        frames_dir: dir.join("frames"),
+        movie: Some(dir.join(name)),
+        fps,
+    }
+}
+
+/// The three rigid-flexion states rendered small into `target`.
+fn render_three(target: &SequenceTarget) -> kneesim::export::frames::SequenceReport {
+    render_trajectory(
+        gpu(),
+        knee(),
+        three_states(),
+        &small_settings(),
+        target,
+        &|_, _| {},
+    )
+    .unwrap()
+}
+
 fn entries(dir: &Path) -> Vec<String> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .unwrap()
@@ -72,20 +94,8 @@ fn decode_apng(path: &Path) -> Vec<Vec<u8>> {
 #[test]
 fn png_sequence_and_apng_hold_the_same_frames() {
     let dir = tempfile::tempdir().unwrap();
-    let target = SequenceTarget {
-        frames_dir: dir.path().join("frames"),
-        movie: Some(dir.path().join("knee.apng")),
-        fps: 10,
-    };
-    let report = render_trajectory(
-        gpu(),
-        knee(),
-        three_states(),
-        &small_settings(),
-        &target,
-        &|_, _| {},
-    )
-    .unwrap();
+    let target = movie_target(dir.path(), "knee.apng", 10);
+    let report = render_three(&target);
     assert_eq!(report.frames, 3);
     assert_eq!(
         entries(dir.path()),
@@ -119,15 +129,7 @@ fn png_sequence_and_apng_hold_the_same_frames() {
         assert_eq!(frame, png.as_raw());
     }
     // Running again replaces the earlier output.
-    render_trajectory(
-        gpu(),
-        knee(),
-        three_states(),
-        &small_settings(),
-        &target,
-        &|_, _| {},
-    )
-    .unwrap();
+    render_three(&target);
     assert_eq!(entries(dir.path()), ["frames", "knee.apng"]);
 }
 
@@ -135,20 +137,8 @@ fn png_sequence_and_apng_hold_the_same_frames() {
 fn gif_movie_has_every_frame_at_the_frame_rate() {
     use image::AnimationDecoder;
     let dir = tempfile::tempdir().unwrap();
-    let target = SequenceTarget {
-        frames_dir: dir.path().join("frames"),
-        movie: Some(dir.path().join("knee.gif")),
-        fps: 20,
-    };
-    render_trajectory(
-        gpu(),
-        knee(),
-        three_states(),
-        &small_settings(),
-        &target,
-        &|_, _| {},
-    )
-    .unwrap();
+    let target = movie_target(dir.path(), "knee.gif", 20);
+    render_three(&target);
     let file = std::io::BufReader::new(std::fs::File::open(dir.path().join("knee.gif")).unwrap());
     let frames = image::codecs::gif::GifDecoder::new(file)
         .unwrap()
@@ -239,11 +229,7 @@ fn overlay_legends_carry_the_colormap_and_text_is_drawn() {
 #[test]
 fn a_failure_midway_leaves_nothing_behind() {
     let dir = tempfile::tempdir().unwrap();
-    let target = SequenceTarget {
-        frames_dir: dir.path().join("frames"),
-        movie: Some(dir.path().join("knee.apng")),
-        fps: 10,
-    };
+    let target = movie_target(dir.path(), "knee.apng", 10);
     let e = write_sequence(
         &target,
         5,
@@ -325,11 +311,7 @@ fn bad_output_paths_are_one_line_errors() {
 #[test]
 fn mp4_goes_through_ffmpeg_when_it_is_on_path() {
     let dir = tempfile::tempdir().unwrap();
-    let target = SequenceTarget {
-        frames_dir: dir.path().join("frames"),
-        movie: Some(dir.path().join("knee.mp4")),
-        fps: 10,
-    };
+    let target = movie_target(dir.path(), "knee.mp4", 10);
     // Odd sides: the encoder pads them to even ones for yuv420p.
     let (w, h) = (33, 21);
     let frame = |i: usize| {
