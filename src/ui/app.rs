@@ -1042,28 +1042,24 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
             .show_background(background)
     };
     ui.columns(3, |columns| {
-        plot("rotations", "°")
-            .legend(Legend::default())
-            .show(&mut columns[0], |p| {
-                for k in 0..2 {
-                    p.line(
-                        Line::new(Motion::ALL[k].column(), series(motion(k)))
-                            .color(series_color(k)),
-                    );
-                }
-                p.vline(marker.clone());
-            });
-        plot("translations", "mm")
-            .legend(Legend::default())
-            .show(&mut columns[1], |p| {
-                for k in 2..5 {
-                    p.line(
-                        Line::new(Motion::ALL[k].column(), series(motion(k)))
-                            .color(series_color(k)),
-                    );
-                }
-                p.vline(marker.clone());
-            });
+        // The two rotations, then the three translations.
+        for (column, (id, unit, motions)) in
+            [("rotations", "°", 0..2), ("translations", "mm", 2..5)]
+                .into_iter()
+                .enumerate()
+        {
+            plot(id, unit)
+                .legend(Legend::default())
+                .show(&mut columns[column], |p| {
+                    for k in motions {
+                        p.line(
+                            Line::new(Motion::ALL[k].column(), series(motion(k)))
+                                .color(series_color(k)),
+                        );
+                    }
+                    p.vline(marker.clone());
+                });
+        }
         // Fifteen series: no legend; each ligament's swatch in the panel gives its colour.
         plot("forces", "N").show(&mut columns[2], |p| {
             for (i, name) in state.trajectory.ligaments.iter().enumerate() {

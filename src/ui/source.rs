@@ -169,7 +169,6 @@ impl PrescribedFlexion {
         for c in &mut state.contact {
             c.centre_of_pressure_mm = c.centre_of_pressure_mm.map(|p| back * p);
         }
-        state.iterations = 0;
         Ok(State {
             step,
             cycle: 1,
