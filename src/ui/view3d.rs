@@ -8,7 +8,7 @@
 //! opaque shader ~3 ms), so the 3D view drawn as an egui image cost ~100 ms a frame by
 //! itself. Our blit is a `textureLoad` per pixel without blending (~3 ms at 1280×720 into a
 //! non-sRGB surface). For the same reason the panels' backgrounds are one opaque fill
-//! ([`BackgroundFill`]) under transparent panels rather than egui's own rectangles.
+//! ([`FullScreenTriangle`] without a texture) under transparent panels rather than egui's own rectangles.
 //!
 //! Why not draw the scene in the callback directly: the renderer's pipelines have their own
 //! sRGB colour and depth targets, which egui's pass (without depth) cannot give them.
@@ -140,7 +140,7 @@ pub struct SceneView {
     pub draws: u64,
     /// Frames drawn at [`INTERACTIVE_SCALE`].
     pub interactive_draws: u64,
-    fill: Option<(egui::Color32, Arc<wgpu::RenderPipeline>)>,
+    fill: Option<(egui::Color32, wgpu::RenderPipeline)>,
 }
 
 impl SceneView {
@@ -268,9 +268,9 @@ impl SceneView {
             self.interactive_draws += 1;
         }
         if let Some((_, bind_group)) = &self.shown {
-            let blit = Blit {
+            let blit = FullScreenTriangle {
                 pipeline: self.blit.clone(),
-                bind_group: bind_group.clone(),
+                bind_group: Some(bind_group.clone()),
             };
             ui.painter()
                 .add(egui_wgpu::Callback::new_paint_callback(rect, blit));
@@ -298,26 +298,28 @@ impl SceneView {
                 None,
                 self.render_state.target_format,
             );
-            self.fill = Some((color, Arc::new(pipeline)));
+            self.fill = Some((color, pipeline));
         }
         if let Some((_, pipeline)) = &self.fill {
             painter.add(egui_wgpu::Callback::new_paint_callback(
                 rect,
-                BackgroundFill {
+                FullScreenTriangle {
                     pipeline: pipeline.clone(),
+                    bind_group: None,
                 },
             ));
         }
     }
 }
 
-/// The paint callback of the 3D view.
-struct Blit {
+/// A paint callback drawing one viewport-filling triangle with `pipeline`: the 3D view's
+/// blit (its texture in `bind_group`) or the panels' opaque background (no bind group).
+struct FullScreenTriangle {
     pipeline: wgpu::RenderPipeline,
-    bind_group: Arc<wgpu::BindGroup>,
+    bind_group: Option<Arc<wgpu::BindGroup>>,
 }
 
-impl egui_wgpu::CallbackTrait for Blit {
+impl egui_wgpu::CallbackTrait for FullScreenTriangle {
     fn paint(
         &self,
         _info: egui::PaintCallbackInfo,
@@ -325,24 +327,9 @@ impl egui_wgpu::CallbackTrait for Blit {
         _resources: &egui_wgpu::CallbackResources,
     ) {
         pass.set_pipeline(&self.pipeline);
-        pass.set_bind_group(0, Some(&*self.bind_group), &[]);
-        pass.draw(0..3, 0..1);
-    }
-}
-
-/// The paint callback of the panels' background.
-struct BackgroundFill {
-    pipeline: Arc<wgpu::RenderPipeline>,
-}
-
-impl egui_wgpu::CallbackTrait for BackgroundFill {
-    fn paint(
-        &self,
-        _info: egui::PaintCallbackInfo,
-        pass: &mut wgpu::RenderPass<'static>,
-        _resources: &egui_wgpu::CallbackResources,
-    ) {
-        pass.set_pipeline(&self.pipeline);
+        if let Some(bind_group) = &self.bind_group {
+            pass.set_bind_group(0, Some(&**bind_group), &[]);
+        }
         pass.draw(0..3, 0..1);
     }
 }
