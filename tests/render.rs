@@ -827,6 +827,78 @@ fn bones_only() {
     assert!(image.pixels().filter(|p| is_bone(p)).count() > 5000);
 }
 
+/// Back faces of closed meshes are culled: the picture of the knee is the same as drawn
+/// two-sided (every back face is behind a front face), while an open surface seen from
+/// behind is still drawn.
+#[test]
+fn culling_hides_only_what_depth_would_hide() {
+    let scene = Scene::from_model(knee());
+    let open: Vec<_> = scene
+        .meshes
+        .iter()
+        .filter(|m| !m.closed)
+        .map(|m| &m.name)
+        .collect();
+    assert!(
+        open.is_empty(),
+        "every embedded mesh is closed and outward: {open:?}"
+    );
+    let mut two_sided = scene.clone();
+    for m in &mut two_sided.meshes {
+        m.closed = false;
+    }
+    for view in [View::Lateral, View::Anterior, View::Superior] {
+        let camera = Camera::framing(view, &scene);
+        let [culled, drawn] = [&scene, &two_sided].map(|s| {
+            Renderer::new(gpu(), s)
+                .unwrap()
+                .render(&FrameState::default(), &camera, W, H)
+                .unwrap()
+        });
+        let differing = culled
+            .pixels()
+            .zip(drawn.pixels())
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(differing, 0, "{view:?}: culling changed {differing} pixels");
+    }
+
+    // One square facing away from the front camera (its normal +y, the camera at -y).
+    let square = |closed| Scene {
+        meshes: vec![kneesim::render::SceneMesh {
+            name: "square".into(),
+            vertices: vec![
+                [-30.0, 0.0, -30.0],
+                [30.0, 0.0, -30.0],
+                [30.0, 0.0, 30.0],
+                [-30.0, 0.0, 30.0],
+            ],
+            normals: vec![[0.0, 1.0, 0.0]; 4],
+            // Counter-clockwise seen from +y.
+            triangles: vec![[0, 2, 1], [0, 3, 2]],
+            material: Material::Bone,
+            body: 0,
+            closed,
+        }],
+        ..Scene::default()
+    };
+    let centre = |closed| {
+        let image = Renderer::new(gpu(), &square(closed))
+            .unwrap()
+            .render(&FrameState::default(), &front_camera(), W, H)
+            .unwrap();
+        *image.get_pixel(W / 2, H / 2)
+    };
+    assert!(
+        is_bone(&centre(false)),
+        "an open surface is drawn from behind"
+    );
+    assert!(
+        near(&centre(true), BACKGROUND_SRGB, 1),
+        "a back face of a closed mesh is culled"
+    );
+}
+
 /// The tibia pushed 1.5 mm up into the femur at the MRI pose: a penetration field known from
 /// the contact model, shown on the plates from above. Each compartment's hot end sits over its
 /// centre of pressure.

@@ -115,5 +115,6 @@ fn create_pipeline(
             attributes: &attributes,
         })],
         sample_count,
+        None,
     )
 }

@@ -30,6 +30,8 @@ struct MeshVertex {
 #[derive(Debug)]
 struct GpuMesh {
     body: usize,
+    /// Drawn with back faces culled ([`SceneMesh::closed`]).
+    closed: bool,
     /// Corners of the mesh's bounding box in its body's frame.
     corners: [[f32; 3]; 8],
     vertex_count: usize,
@@ -42,10 +44,12 @@ struct GpuMesh {
     bind_group: wgpu::BindGroup,
 }
 
-/// The mesh pipeline and every mesh of the scene.
+/// The mesh pipelines (back faces culled for closed meshes, two-sided for open ones) and
+/// every mesh of the scene.
 #[derive(Debug)]
 pub(crate) struct MeshRenderer {
-    pipeline: wgpu::RenderPipeline,
+    culled: wgpu::RenderPipeline,
+    two_sided: wgpu::RenderPipeline,
     /// One per scene mesh, `None` for a mesh without triangles.
     meshes: Vec<Option<GpuMesh>>,
 }
@@ -63,13 +67,25 @@ impl MeshRenderer {
                 wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
             )],
         });
-        let pipeline = create_pipeline(device, globals_layout, &mesh_layout, sample_count);
+        let pipeline = |cull_mode| {
+            create_pipeline(
+                device,
+                globals_layout,
+                &mesh_layout,
+                sample_count,
+                cull_mode,
+            )
+        };
         let meshes = scene
             .meshes
             .iter()
             .map(|mesh| upload(device, &mesh_layout, mesh))
             .collect::<Result<_>>()?;
-        Ok(MeshRenderer { pipeline, meshes })
+        Ok(MeshRenderer {
+            culled: pipeline(Some(wgpu::Face::Back)),
+            two_sided: pipeline(None),
+            meshes,
+        })
     }
 
     /// Write this frame's body transforms and scalars.
@@ -109,8 +125,12 @@ impl MeshRenderer {
     }
 
     pub(crate) fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
-        pass.set_pipeline(&self.pipeline);
         for mesh in self.meshes.iter().flatten() {
+            pass.set_pipeline(if mesh.closed {
+                &self.culled
+            } else {
+                &self.two_sided
+            });
             pass.set_bind_group(1, &mesh.bind_group, &[]);
             pass.set_vertex_buffer(0, mesh.vertices.slice(..));
             pass.set_vertex_buffer(1, mesh.scalars.slice(..));
@@ -206,6 +226,7 @@ fn upload(
     });
     Ok(Some(GpuMesh {
         body: mesh.body,
+        closed: mesh.closed,
         corners: box_corners(mesh),
         vertex_count: n,
         index_count: (mesh.triangles.len() * 3) as u32,
@@ -235,6 +256,7 @@ fn create_pipeline(
     globals_layout: &wgpu::BindGroupLayout,
     mesh_layout: &wgpu::BindGroupLayout,
     sample_count: u32,
+    cull_mode: Option<wgpu::Face>,
 ) -> wgpu::RenderPipeline {
     let vertex_attributes = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
     let scalar_attributes = wgpu::vertex_attr_array![2 => Float32];
@@ -256,5 +278,6 @@ fn create_pipeline(
             }),
         ],
         sample_count,
+        cull_mode,
     )
 }

@@ -94,8 +94,9 @@ fn uniform_entry(visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
 }
 
 /// A pipeline drawing into the scene's colour and depth targets: `shader`'s `vs_main` and
-/// `fs_main`, no culling (meshes are lit two-sided, line quads wind either way), depth
-/// test, `sample_count` samples. The mesh and line pipelines differ only in their inputs.
+/// `fs_main`, `cull_mode` (none for line quads, which wind either way, and open meshes, which
+/// are lit two-sided), depth test, `sample_count` samples. The mesh and line pipelines
+/// differ only in their inputs and culling.
 fn scene_pipeline(
     device: &wgpu::Device,
     label: &str,
@@ -103,6 +104,7 @@ fn scene_pipeline(
     bind_group_layouts: &[Option<&wgpu::BindGroupLayout>],
     buffers: &[Option<wgpu::VertexBufferLayout<'_>>],
     sample_count: u32,
+    cull_mode: Option<wgpu::Face>,
 ) -> wgpu::RenderPipeline {
     let module = shader_module(device, shader);
     let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -119,7 +121,10 @@ fn scene_pipeline(
             compilation_options: Default::default(),
             buffers,
         },
-        primitive: wgpu::PrimitiveState::default(),
+        primitive: wgpu::PrimitiveState {
+            cull_mode,
+            ..Default::default()
+        },
         depth_stencil: Some(depth_state()),
         multisample: wgpu::MultisampleState {
             count: sample_count,

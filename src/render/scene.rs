@@ -55,6 +55,10 @@ pub struct SceneMesh {
     pub triangles: Vec<[u32; 3]>,
     pub material: Material,
     pub body: usize,
+    /// A closed 2-manifold with outward normals: its back faces are always hidden behind its
+    /// front faces, so they are culled (on a CPU rasteriser that halves the mesh pass). An
+    /// open mesh (e.g. a researcher's surface cut at the shaft) is drawn two-sided.
+    pub closed: bool,
 }
 
 /// One straight ligament segment in world mm, with its tension.
@@ -170,6 +174,7 @@ impl Scene {
                     Material::Bone
                 },
                 body: body_of(structure),
+                closed: crate::mesh::topology::check(mesh).is_closed_manifold_outward(),
             })
             .collect();
         Scene {
