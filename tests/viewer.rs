@@ -1199,3 +1199,84 @@ fn laxity_protocol_and_scenario_file_from_the_menus() {
     );
     assert_eq!(harness.state().scenario.label(), "smcl-rupture");
 }
+
+/// The heatmap comes from the pose shown, so that a simulation read back from its CSV
+/// files (which carry no per-vertex fields) shows the same colours as the solved one: the
+/// penetration equals the solver's own field at each step, and the pressure adds up, over
+/// each plate's vertex areas, to the compartment's contact force.
+#[test]
+fn heatmap_fields_follow_the_pose_for_solved_and_loaded_states() {
+    use kneesim::mechanics::contact::{Compartment, TibiofemoralContact};
+    use kneesim::ui::{HeatmapQuantity, ViewerState};
+    let model = knee();
+    let protocol = PassiveFlexion {
+        cycles: 1,
+        max_flexion_deg: 30.0,
+        step_deg: 10.0,
+    };
+    let mut app = ViewerApp::new(
+        model.clone(),
+        StateSource::passive_flexion(protocol),
+        None,
+        || {},
+    )
+    .unwrap();
+    app.wait_for_states();
+    let solved = app.state.trajectory.clone();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    solved.write_dir(&out, &serde_json::json!({})).unwrap();
+    let loaded = Trajectory::read_dir(&out).unwrap();
+    assert!(loaded.states.iter().all(|s| s.penetration_mm.is_none()));
+
+    let scene = Scene::from_model(&model);
+    let plates = Compartment::ALL.map(|c| scene.mesh_index(c.structure().name()).unwrap());
+    let contact = TibiofemoralContact::from_model(&model).unwrap();
+    let mut loaded_force_n = 0.0f64;
+    for (source, trajectory) in [("solved", solved.clone()), ("loaded", loaded)] {
+        let mut state = ViewerState::new(model.clone(), &scene).unwrap();
+        state.trajectory = trajectory;
+        for (step, solved_state) in solved.states.iter().enumerate() {
+            state.set_step(step);
+            let field = |state: &mut ViewerState, quantity, top: f32| -> [Vec<f64>; 2] {
+                state.heatmap = quantity;
+                let frame = state.frame_state();
+                plates.map(|mesh| {
+                    let (_, values) = frame.scalars.iter().find(|(m, _)| *m == mesh).unwrap();
+                    values.iter().map(|&v| f64::from(v * top)).collect()
+                })
+            };
+            let own = solved_state.penetration_mm.as_ref().unwrap();
+            let penetration = field(&mut state, HeatmapQuantity::Penetration, 2.0);
+            let pressure = field(&mut state, HeatmapQuantity::Pressure, 5.0);
+            for c in Compartment::ALL {
+                let i = c.index();
+                let worst = penetration[i]
+                    .iter()
+                    .zip(&own[i])
+                    .map(|(a, &b)| (a - f64::from(b)).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst < 1e-4,
+                    "{source} step {step} {c:?}: penetration off by {worst} mm"
+                );
+                let areas = contact.plate(c).vertex_areas_mm2();
+                let force_n: f64 = pressure[i].iter().zip(areas).map(|(p, a)| p * a).sum();
+                let expected_n = solved_state.contact[i].force_n;
+                assert!(
+                    (force_n - expected_n).abs() <= 1e-3 * expected_n + 1e-3,
+                    "{source} step {step} {c:?}: Σ P A = {force_n} N, contact force {expected_n} N"
+                );
+                if source == "loaded" {
+                    loaded_force_n = loaded_force_n.max(force_n);
+                }
+            }
+            state.heatmap = HeatmapQuantity::None;
+            assert!(state.frame_state().scalars.is_empty());
+        }
+    }
+    assert!(
+        loaded_force_n > 50.0,
+        "some step is in contact: {loaded_force_n} N"
+    );
+}

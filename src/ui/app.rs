@@ -11,6 +11,8 @@ use eframe::egui_wgpu::RenderState;
 use egui::{Key, Modifiers};
 use egui_plot::{Legend, Line, Plot, PlotPoints, VLine};
 
+use super::plot_series::{PixelScale, drawn_pieces};
+
 use super::choice::{ProtocolChoice, Scenario};
 use super::exports::{self, ExportInput};
 use super::live::{LiveRequest, LiveSolver, free_coordinates};
@@ -602,12 +604,21 @@ impl ViewerApp {
                         ui.selectable_value(&mut state.heatmap, q, q.label());
                     }
                 });
-            ui.add_enabled(
-                state.heatmap != HeatmapQuantity::None,
-                egui::Slider::new(&mut state.heatmap_max_mm, 0.1..=10.0)
-                    .text("scale max (mm)")
-                    .logarithmic(true),
-            );
+            match state.heatmap_max_mut() {
+                Some((max, unit)) => {
+                    ui.add(
+                        egui::Slider::new(max, 0.1..=20.0)
+                            .text(format!("scale max ({unit})"))
+                            .logarithmic(true),
+                    );
+                }
+                None => {
+                    ui.add_enabled(
+                        false,
+                        egui::Slider::new(&mut 0.0, 0.0..=1.0).text("scale max"),
+                    );
+                }
+            }
         });
         let mut chosen = None;
         ui.horizontal(|ui| {
@@ -844,6 +855,7 @@ impl ViewerApp {
         state.playback = self.state.playback;
         state.heatmap = self.state.heatmap;
         state.heatmap_max_mm = self.state.heatmap_max_mm;
+        state.heatmap_max_mpa = self.state.heatmap_max_mpa;
         let view = self
             .render_state
             .as_ref()
@@ -1016,20 +1028,18 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
     } else {
         ("flexion (°)", state.flexion_deg)
     };
-    let series = |values: Vec<f64>| -> PlotPoints<'static> {
-        x.iter()
-            .zip(values)
-            .map(|(&x, y)| [x, y])
-            .collect::<Vec<_>>()
-            .into()
+    let series = |values: Vec<f64>| -> Vec<[f64; 2]> {
+        x.iter().zip(values).map(|(&x, y)| [x, y]).collect()
     };
-    let motion = |k: usize| -> Vec<f64> {
-        state
-            .trajectory
-            .states
-            .iter()
-            .map(|s| dependent_motions(s)[k])
-            .collect()
+    let motion = |k: usize| -> Vec<[f64; 2]> {
+        series(
+            state
+                .trajectory
+                .states
+                .iter()
+                .map(|s| dependent_motions(s)[k])
+                .collect(),
+        )
     };
     let marker = VLine::new("current", now).color(egui::Color32::RED);
     let plot = |id: &'static str, y_label: &'static str| {
@@ -1048,35 +1058,65 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
                 .into_iter()
                 .enumerate()
         {
+            let lines: Vec<_> = motions
+                .map(|k| {
+                    (
+                        Motion::ALL[k].column().to_string(),
+                        series_color(k),
+                        motion(k),
+                    )
+                })
+                .collect();
+            let size = columns[column].available_size_before_wrap();
             plot(id, unit)
                 .legend(Legend::default())
                 .show(&mut columns[column], |p| {
-                    for k in motions {
-                        p.line(
-                            Line::new(Motion::ALL[k].column(), series(motion(k)))
-                                .color(series_color(k)),
-                        );
-                    }
+                    add_lines(p, [size.x, size.y], &lines);
                     p.vline(marker.clone());
                 });
         }
         // Fifteen series: no legend; each ligament's swatch in the panel gives its colour.
-        plot("forces", "N").show(&mut columns[2], |p| {
-            for (i, name) in state.trajectory.ligaments.iter().enumerate() {
-                if !state.ligament_visible[i] {
-                    continue;
-                }
+        let lines: Vec<_> = state
+            .trajectory
+            .ligaments
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| state.ligament_visible[i])
+            .map(|(i, name)| {
                 let forces = state
                     .trajectory
                     .states
                     .iter()
                     .map(|s| s.ligaments.get(i).map_or(0.0, |l| l.force_n))
                     .collect();
-                p.line(Line::new(format!("{name} (N)"), series(forces)).color(series_color(i)));
-            }
+                (format!("{name} (N)"), series_color(i), series(forces))
+            })
+            .collect();
+        let size = columns[2].available_size_before_wrap();
+        plot("forces", "N").show(&mut columns[2], |p| {
+            add_lines(p, [size.x, size.y], &lines);
             p.vline(marker.clone());
         });
     });
+}
+
+/// Draw each named, coloured series of a plot `size_px` big with only the points that show
+/// ([`plot_series::drawn_pieces`]): a line per piece, one legend entry per name.
+fn add_lines(
+    plot: &mut egui_plot::PlotUi<'_>,
+    size_px: [f32; 2],
+    lines: &[(String, egui::Color32, Vec<[f64; 2]>)],
+) {
+    let scale = PixelScale::of_plot(size_px, lines.iter().map(|(_, _, points)| &points[..]));
+    for (name, color, points) in lines {
+        for (k, piece) in drawn_pieces(points, scale).into_iter().enumerate() {
+            plot.line(
+                Line::new(name.clone(), PlotPoints::from(piece))
+                    .id((name, k))
+                    .color(*color),
+            );
+        }
+    }
 }
 
 impl eframe::App for ViewerApp {

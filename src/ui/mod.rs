@@ -13,6 +13,7 @@ pub mod exports;
 pub mod headless;
 pub mod live;
 pub mod open;
+pub mod plot_series;
 pub mod source;
 pub mod state;
 pub mod task;

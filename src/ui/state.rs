@@ -1,13 +1,15 @@
 //! The viewer's state: a plain struct with no GPU and no window, which the panels edit and
 //! the tests drive.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
 
 use super::source::{flexion_range_deg, state_at_flexion};
 use crate::Result;
-use crate::mechanics::contact::Compartment;
+use crate::mechanics::contact::{
+    BodyPoses, Compartment, DepthRate, PatchContact, TibiofemoralContact,
+};
 use crate::model::{KneeModel, Side};
 use crate::protocol::laxity::{ClinicalLoad, LoadAxis};
 use crate::render::{Bounds, Camera, FrameState, OrbitCamera, Scene, View};
@@ -51,17 +53,44 @@ pub enum HeatmapQuantity {
     None,
     /// Penetration of the femoral into the tibial cartilage, mm.
     Penetration,
+    /// Contact pressure, MPa ([`PatchContact::pressure_mpa`]: the contact law's force shared
+    /// out over the vertices in contact, so that Σ P_i A_i is the compartment's force).
+    Pressure,
 }
 
 impl HeatmapQuantity {
-    pub const ALL: [HeatmapQuantity; 2] = [HeatmapQuantity::None, HeatmapQuantity::Penetration];
+    pub const ALL: [HeatmapQuantity; 3] = [
+        HeatmapQuantity::None,
+        HeatmapQuantity::Penetration,
+        HeatmapQuantity::Pressure,
+    ];
 
     pub fn label(self) -> &'static str {
         match self {
             HeatmapQuantity::None => "none",
             HeatmapQuantity::Penetration => "penetration (mm)",
+            HeatmapQuantity::Pressure => "pressure (MPa)",
         }
     }
+
+    /// The unit of the quantity's scale ("" for none).
+    pub fn unit(self) -> &'static str {
+        match self {
+            HeatmapQuantity::None => "",
+            HeatmapQuantity::Penetration => "mm",
+            HeatmapQuantity::Pressure => "MPa",
+        }
+    }
+}
+
+/// The contact model the heatmap is computed with, at the pose shown, and its last result:
+/// every state — solved, interpolated between steps, or read from a simulation's CSV files,
+/// which carry no per-vertex fields — gets the fields of its own pose (both plates in well
+/// under a millisecond).
+#[derive(Debug)]
+struct HeatmapFields {
+    contact: TibiofemoralContact,
+    last: Option<(BodyPoses, [PatchContact; 2])>,
 }
 
 /// Playback of the trajectory.
@@ -79,6 +108,12 @@ pub struct Playback {
 pub const DEFAULT_SPEED_DEG_PER_S: f64 = 15.0;
 /// Default playback speed through the steps: a laxity test's 40 load steps in 4 s.
 pub const DEFAULT_SPEED_STEPS_PER_S: f64 = 10.0;
+/// Default top of the penetration heatmap, mm.
+pub const DEFAULT_HEATMAP_MAX_MM: f32 = 2.0;
+/// Default top of the pressure heatmap, MPa: articular contact pressures in the intact
+/// tibiofemoral joint peak at a few MPa under body weight (Fukubayashi & Kurosawa 1980,
+/// Acta Orthop Scand 51:871).
+pub const DEFAULT_HEATMAP_MAX_MPA: f32 = 5.0;
 /// Flexion moved by one arrow key press.
 pub const ARROW_STEP_DEG: f64 = 1.0;
 
@@ -103,6 +138,8 @@ pub struct ViewerState {
     pub heatmap: HeatmapQuantity,
     /// Penetration at the top of the heatmap scale, mm.
     pub heatmap_max_mm: f32,
+    /// Pressure at the top of the heatmap scale, MPa.
+    pub heatmap_max_mpa: f32,
     /// The last error of the state source, shown in the status line.
     pub error: Option<String>,
     /// Whether states are still arriving.
@@ -122,6 +159,8 @@ pub struct ViewerState {
     lateral: [f32; 3],
     /// Scene mesh index of each tibial plate ([`Compartment::index`] order).
     plate_meshes: [Option<usize>; 2],
+    /// `None` when the model's contact cannot be built (then no heatmap is drawn).
+    heatmap_fields: Arc<Mutex<Option<HeatmapFields>>>,
 }
 
 impl ViewerState {
@@ -156,7 +195,8 @@ impl ViewerState {
             },
             orbit: OrbitCamera::around(&bounds),
             heatmap: HeatmapQuantity::Penetration,
-            heatmap_max_mm: 2.0,
+            heatmap_max_mm: DEFAULT_HEATMAP_MAX_MM,
+            heatmap_max_mpa: DEFAULT_HEATMAP_MAX_MPA,
             error: None,
             computing: false,
             follow_newest: true,
@@ -167,6 +207,14 @@ impl ViewerState {
             bounds,
             lateral: scene.lateral,
             plate_meshes: Compartment::ALL.map(|c| scene.mesh_index(c.structure().name())),
+            heatmap_fields: Arc::new(Mutex::new(
+                TibiofemoralContact::from_model(&model)
+                    .ok()
+                    .map(|contact| HeatmapFields {
+                        contact,
+                        last: None,
+                    }),
+            )),
             model,
         };
         state.set_view(View::Anterior);
@@ -405,21 +453,55 @@ impl ViewerState {
         let forces: Vec<f64> = state.ligaments.iter().map(|l| l.force_n).collect();
         let mut frame = FrameState::posed(&self.model, &state.body_poses(&self.frames), &forces);
         self.hide_ligaments(&mut frame);
-        if let (HeatmapQuantity::Penetration, Some(penetration)) =
-            (self.heatmap, &state.penetration_mm)
-        {
-            // The renderer maps 0..scalar_max (1 for cartilage, Scene::from_model) onto the
-            // colormap: scale the values so that heatmap_max_mm is its top.
-            let scale = 1.0 / self.heatmap_max_mm.max(1e-6);
-            for (mesh, values) in self.plate_meshes.iter().zip(penetration) {
+        let poses = state.body_poses(&self.frames);
+        if let Some(fields) = self.heatmap_at(&poses) {
+            for (mesh, values) in self.plate_meshes.iter().zip(fields) {
                 if let Some(mesh) = mesh {
-                    frame
-                        .scalars
-                        .push((*mesh, values.iter().map(|v| v * scale).collect()));
+                    frame.scalars.push((*mesh, values));
                 }
             }
         }
         frame
+    }
+
+    /// The top of the current heatmap quantity's scale, with its unit (`None` without a
+    /// heatmap).
+    pub fn heatmap_max_mut(&mut self) -> Option<(&mut f32, &'static str)> {
+        let unit = self.heatmap.unit();
+        match self.heatmap {
+            HeatmapQuantity::None => None,
+            HeatmapQuantity::Penetration => Some((&mut self.heatmap_max_mm, unit)),
+            HeatmapQuantity::Pressure => Some((&mut self.heatmap_max_mpa, unit)),
+        }
+    }
+
+    /// The heatmap quantity on each tibial plate's vertices at `poses`, scaled so that the
+    /// top of its scale is 1 (the renderer maps 0..1 onto the colormap for cartilage,
+    /// `Scene::from_model`); `None` without a heatmap or a contact model.
+    pub fn heatmap_at(&self, poses: &BodyPoses) -> Option<[Vec<f32>; 2]> {
+        let top = match self.heatmap {
+            HeatmapQuantity::None => return None,
+            HeatmapQuantity::Penetration => self.heatmap_max_mm,
+            HeatmapQuantity::Pressure => self.heatmap_max_mpa,
+        };
+        let scale = 1.0 / f64::from(top.max(1e-6));
+        let mut guard = self.heatmap_fields.lock().ok()?;
+        let fields = guard.as_mut()?;
+        if fields.last.as_ref().is_none_or(|(at, _)| at != poses) {
+            let patches = fields
+                .contact
+                .evaluate(poses, &Point3::origin(), [DepthRate::Static; 2])
+                .ok()?;
+            fields.last = Some((*poses, patches));
+        }
+        let (_, patches) = fields.last.as_ref()?;
+        Some(patches.each_ref().map(|patch| {
+            let values = match self.heatmap {
+                HeatmapQuantity::Pressure => &patch.pressure_mpa,
+                _ => &patch.penetration_mm,
+            };
+            values.iter().map(|&v| (v * scale) as f32).collect()
+        }))
     }
 
     /// Hide the line segments of hidden ligaments (the renderer draws one line per path
