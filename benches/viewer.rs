@@ -4,7 +4,8 @@
 //! - `scrubbing_view_1280x720`: the flexion moves every frame with no pointer pressed (arrow
 //!   keys, playback of a paused view): the 3D view (1280×720 pixels, the window then
 //!   ~1530×990) is drawn at full resolution, copied and painted with the panels and plots;
-//!   the GPU work is waited for (no readback).
+//!   the GPU work is waited for (no readback). The UI is painted as eframe paints a window
+//!   (a non-sRGB surface, egui's default renderer options: `Painting::AsWindow`).
 //! - `dragging_view_1280x720`: the same while the pointer is pressed (dragging the slider):
 //!   the view is drawn at half resolution each way.
 //! - `dragging_window_1280x720`: dragging in the default window (the whole UI 1280×720).
@@ -19,7 +20,7 @@ use std::time::Duration;
 use criterion::{Criterion, criterion_group, criterion_main};
 use eframe::egui;
 use kneesim::protocol::PassiveFlexion;
-use kneesim::ui::headless::{HeadlessUi, render_state};
+use kneesim::ui::headless::{HeadlessUi, Painting, render_state_painting};
 use kneesim::ui::live::{LiveRequest, LiveSolver, free_coordinates};
 use kneesim::ui::{StateSource, ViewerApp};
 
@@ -41,7 +42,8 @@ fn press(ui: &mut HeadlessUi, app: &ViewerApp, pressed: bool) {
 
 fn frames(c: &mut Criterion) {
     let model = Arc::new(kneesim::import::embedded_model().unwrap().0);
-    let rs = render_state().unwrap();
+    // Painted as a window paints (its surface format and egui's default options).
+    let rs = render_state_painting(Painting::AsWindow).unwrap();
     let mut app = ViewerApp::new(model, StateSource::prescribed(), Some(&rs), || {}).unwrap();
     app.wait_for_states();
     // Size the window so that the central 3D view is 1280×720: measure the panels once.

@@ -1280,3 +1280,37 @@ fn heatmap_fields_follow_the_pose_for_solved_and_loaded_states() {
         "some step is in contact: {loaded_force_n} N"
     );
 }
+
+/// The viewer benchmark paints as a window does (a non-sRGB surface, egui's default
+/// options); that is the same picture as the reproducible screenshots: the 3D view byte
+/// for byte, the panels within egui's dithering and texture filtering.
+#[test]
+fn painting_as_a_window_gives_the_screenshots_picture() {
+    use kneesim::ui::headless::{Painting, render_state_painting, screenshot};
+    let shots = [Painting::Predictable, Painting::AsWindow].map(|painting| {
+        let rs = render_state_painting(painting).unwrap();
+        let mut app = ViewerApp::new(knee(), StateSource::prescribed(), Some(&rs), || {}).unwrap();
+        app = app.with_flexion_deg(30.0);
+        let image = screenshot(&mut app, &rs, 1024, 640).unwrap();
+        (image, app.scene_rect().unwrap())
+    });
+    let [(predictable, rect), (as_window, window_rect)] = &shots;
+    assert_eq!(rect, window_rect);
+    let inside = |x: u32, y: u32| rect.contains(egui::pos2(x as f32 + 0.5, y as f32 + 0.5));
+    let (mut view_differs, mut panels_differ, mut panel_pixels) = (0, 0, 0);
+    for (x, y, p) in predictable.enumerate_pixels() {
+        let q = as_window.get_pixel(x, y);
+        let off = (0..3).map(|c| p[c].abs_diff(q[c])).max().unwrap();
+        if inside(x, y) {
+            view_differs += usize::from(off > 0);
+        } else {
+            panel_pixels += 1;
+            panels_differ += usize::from(off > 24);
+        }
+    }
+    assert_eq!(view_differs, 0, "the 3D view's bytes");
+    assert!(
+        panels_differ * 200 < panel_pixels,
+        "{panels_differ} of {panel_pixels} panel pixels differ by more than 24 levels"
+    );
+}

@@ -67,7 +67,24 @@ impl Target {
         height: u32,
         sample_count: u32,
     ) -> Result<Target> {
-        Target::build(device, width, height, sample_count, None)
+        Target::build(device, width, height, sample_count, None, COLOR_FORMAT)
+    }
+
+    /// A single-sample target whose colour texture has `format` (4 bytes a pixel) instead of
+    /// [`COLOR_FORMAT`]: what a window's non-sRGB surface is, for drawing the way a window
+    /// does. Read back, its bytes are what the surface would show.
+    pub fn with_color_format(
+        device: &wgpu::Device,
+        width: u32,
+        height: u32,
+        format: wgpu::TextureFormat,
+    ) -> Result<Target> {
+        if format.block_copy_size(None) != Some(4) {
+            return Err(Error::invalid(format!(
+                "target format {format:?}: not 4 bytes a pixel"
+            )));
+        }
+        Target::build(device, width, height, 1, None, format)
     }
 
     /// A single-sample target whose scene pass draws into a frame of its own, for a
@@ -79,7 +96,7 @@ impl Target {
         height: u32,
         encoded_view: bool,
     ) -> Result<Target> {
-        Target::build(device, width, height, 1, Some(encoded_view))
+        Target::build(device, width, height, 1, Some(encoded_view), COLOR_FORMAT)
     }
 
     fn build(
@@ -88,6 +105,7 @@ impl Target {
         height: u32,
         sample_count: u32,
         post_process: Option<bool>,
+        color_format: wgpu::TextureFormat,
     ) -> Result<Target> {
         check_size(width, height)?;
         let size = wgpu::Extent3d {
@@ -110,7 +128,7 @@ impl Target {
         let no_views: &[wgpu::TextureFormat] = &[];
         let color = texture(
             "kneesim color",
-            COLOR_FORMAT,
+            color_format,
             1,
             wgpu::TextureUsages::RENDER_ATTACHMENT
                 | wgpu::TextureUsages::COPY_SRC

@@ -33,23 +33,47 @@ pub fn wgpu_setup(choice: &AdapterChoice) -> WgpuSetup {
     WgpuSetup::CreateNew(setup)
 }
 
-/// A render state without a window on the adapter the environment names, drawing egui into
-/// the renderer's sRGB colour format (so that every image leaves through
-/// [`readback::Target`]).
+/// How the headless UI paints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Painting {
+    /// Reproducible pixels: the renderer's sRGB colour format (so that every image leaves
+    /// through [`readback::Target`]) and egui's software texture filtering (screenshots and
+    /// snapshot tests).
+    Predictable,
+    /// What eframe's window does: a non-sRGB surface format (the one egui-wgpu's
+    /// `preferred_framebuffer_format` picks) and egui-wgpu's default renderer options
+    /// (hardware filtering, dithering), for measuring what a frame in a window costs.
+    AsWindow,
+}
+
+/// A render state without a window on the adapter the environment names, drawing egui
+/// for screenshots ([`Painting::Predictable`]).
 pub fn render_state() -> Result<RenderState> {
+    render_state_painting(Painting::Predictable)
+}
+
+/// A render state without a window on the adapter the environment names, painting egui
+/// as `painting` says.
+pub fn render_state_painting(painting: Painting) -> Result<RenderState> {
     let setup = wgpu_setup(&AdapterChoice::default());
     let instance = pollster::block_on(setup.new_instance());
     let config = egui_wgpu::WgpuConfiguration {
         wgpu_setup: setup,
         ..Default::default()
     };
-    let options = egui_wgpu::RendererOptions::PREDICTABLE;
+    let (options, format) = match painting {
+        Painting::Predictable => (egui_wgpu::RendererOptions::PREDICTABLE, COLOR_FORMAT),
+        Painting::AsWindow => (
+            egui_wgpu::RendererOptions::default(),
+            wgpu::TextureFormat::Rgba8Unorm,
+        ),
+    };
     let mut state = pollster::block_on(RenderState::create(&config, &instance, None, options))
         .map_err(|e| Error::invalid(format!("GPU adapter for the viewer: {e}")))?;
-    state.target_format = COLOR_FORMAT;
+    state.target_format = format;
     state.renderer = Arc::new(egui::mutex::RwLock::new(egui_wgpu::Renderer::new(
         &state.device,
-        COLOR_FORMAT,
+        format,
         options,
     )));
     Ok(state)
@@ -71,7 +95,12 @@ impl HeadlessUi {
         Ok(HeadlessUi {
             ctx: egui::Context::default(),
             render_state: render_state.clone(),
-            target: Target::new(&render_state.device, width, height, 1)?,
+            target: Target::with_color_format(
+                &render_state.device,
+                width,
+                height,
+                render_state.target_format,
+            )?,
             frames: 0,
             events: Vec::new(),
         })
