@@ -455,17 +455,15 @@ impl ViewerApp {
         }
         let current = self.state.current();
 
-        // With the 3D view on the GPU, the panels' background is one opaque fill under
-        // transparent panels (egui's own rectangles are slow on a CPU rasteriser, view3d).
-        let panel_frame = match &mut self.view {
-            Some(view) => {
-                let fill = ui.visuals().panel_fill;
-                let screen = ui.ctx().viewport_rect();
-                view.fill(&ui.painter().with_clip_rect(screen), screen, fill);
-                Some(egui::Color32::TRANSPARENT)
-            }
-            None => None,
-        };
+        // With the 3D view on the GPU, the panels' background is opaque fills under
+        // transparent panels (egui's own rectangles are slow on a CPU rasteriser, view3d),
+        // around the 3D view, which paints its own pixels: slots under everything, filled
+        // once the layout is known.
+        let screen = ui.ctx().viewport_rect();
+        let background = ui.painter().with_clip_rect(screen);
+        let fill_slots: [egui::layers::ShapeIdx; 4] =
+            std::array::from_fn(|_| background.add(egui::Shape::Noop));
+        let panel_frame = self.view.is_some().then_some(egui::Color32::TRANSPARENT);
         let frame = |ui: &egui::Ui| {
             let frame = egui::Frame::side_top_panel(ui.style());
             match panel_frame {
@@ -495,6 +493,19 @@ impl ViewerApp {
             .exact_size(190.0)
             .show(ui, |ui| plots(ui, &self.state, panel_frame.is_none()));
         egui::CentralPanel::no_frame().show(ui, |ui| self.scene(ui));
+        if let Some(view) = &mut self.view {
+            let fill = ui.visuals().panel_fill;
+            let scene = match self.scene_rect {
+                Some(rect) if view.has_frame() => rect,
+                // Nothing painted there: fill it too.
+                _ => egui::Rect::from_min_max(screen.min, screen.min),
+            };
+            for (slot, rect) in fill_slots.into_iter().zip(around(screen, scene)) {
+                if rect.is_positive() {
+                    background.set(slot, view.fill(rect, fill));
+                }
+            }
+        }
     }
 
     /// Space plays and pauses, arrows step the flexion, 1–6 pick camera presets. The keys
@@ -1117,6 +1128,23 @@ fn add_lines(
             );
         }
     }
+}
+
+/// The parts of `outer` around `inner` (which lies inside it): the full-width bands above
+/// and below, and the bands left and right at `inner`'s height. An empty `inner` at a
+/// corner leaves `outer` whole (in the band below).
+fn around(outer: egui::Rect, inner: egui::Rect) -> [egui::Rect; 4] {
+    let inner = inner.intersect(outer);
+    let (x0, x1, y0, y1) = (outer.min.x, outer.max.x, outer.min.y, outer.max.y);
+    let rect = |x: [f32; 2], y: [f32; 2]| {
+        egui::Rect::from_min_max(egui::pos2(x[0], y[0]), egui::pos2(x[1], y[1]))
+    };
+    [
+        rect([x0, x1], [y0, inner.min.y]),
+        rect([x0, x1], [inner.max.y, y1]),
+        rect([x0, inner.min.x], [inner.min.y, inner.max.y]),
+        rect([inner.max.x, x1], [inner.min.y, inner.max.y]),
+    ]
 }
 
 impl eframe::App for ViewerApp {

@@ -7,8 +7,9 @@
 //! full-screen egui rectangle at 1530×980 takes ~110 ms, the same quad with a one-line
 //! opaque shader ~3 ms), so the 3D view drawn as an egui image cost ~100 ms a frame by
 //! itself. Our blit is a `textureLoad` per pixel without blending (~3 ms at 1280×720 into a
-//! non-sRGB surface). For the same reason the panels' backgrounds are one opaque fill
-//! ([`FullScreenTriangle`] without a texture) under transparent panels rather than egui's own rectangles.
+//! non-sRGB surface). For the same reason the panels' backgrounds are opaque fills
+//! ([`FullScreenTriangle`] without a texture) around the 3D view, under transparent panels,
+//! rather than egui's own rectangles.
 //!
 //! Why not draw the scene in the callback directly: the renderer's pipelines have their own
 //! sRGB colour and depth targets, which egui's pass (without depth) cannot give them.
@@ -278,8 +279,13 @@ impl SceneView {
         Ok(())
     }
 
-    /// Paint `rect` in `color`, opaque, with one triangle (the panels' background).
-    pub fn fill(&mut self, painter: &egui::Painter, rect: egui::Rect, color: egui::Color32) {
+    /// Whether a frame has been drawn (and so is painted by [`SceneView::show`]).
+    pub fn has_frame(&self) -> bool {
+        self.shown.is_some()
+    }
+
+    /// `rect` painted in `color`, opaque, with one triangle (the panels' background).
+    pub fn fill(&mut self, rect: egui::Rect, color: egui::Color32) -> egui::Shape {
         if self.fill.as_ref().is_none_or(|(c, _)| *c != color) {
             let rgb = if self.render_state.target_format.is_srgb() {
                 // The target encodes: give it linear values.
@@ -300,14 +306,16 @@ impl SceneView {
             );
             self.fill = Some((color, pipeline));
         }
-        if let Some((_, pipeline)) = &self.fill {
-            painter.add(egui_wgpu::Callback::new_paint_callback(
+        match &self.fill {
+            Some((_, pipeline)) => egui_wgpu::Callback::new_paint_callback(
                 rect,
                 FullScreenTriangle {
                     pipeline: pipeline.clone(),
                     bind_group: None,
                 },
-            ));
+            )
+            .into(),
+            None => egui::Shape::Noop,
         }
     }
 }
