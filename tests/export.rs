@@ -12,7 +12,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use image::RgbaImage;
-use kneesim::export::content::{FlexionSweep, FrameMechanics};
+use kneesim::export::content::{FlexionSweep, FrameMechanics, HeatmapQuantity};
 use kneesim::export::frames::{SequenceTarget, frame_file_name, write_sequence};
 use kneesim::export::overlay::rgb;
 use kneesim::export::render::{
@@ -174,7 +174,9 @@ fn overlay_legends_carry_the_colormap_and_text_is_drawn() {
     };
     let trajectory = three_states();
     let mut mechanics = FrameMechanics::new(knee()).unwrap();
-    let frames = mechanics.frames_of(knee(), trajectory).unwrap();
+    let frames = mechanics
+        .frames_of(knee(), trajectory, HeatmapQuantity::Penetration)
+        .unwrap();
     let mut renderer = FrameRenderer::new(gpu(), knee(), &frames, &settings).unwrap();
     let image = renderer.render(knee(), &frames[1]).unwrap();
     let bare = {
@@ -193,7 +195,7 @@ fn overlay_legends_carry_the_colormap_and_text_is_drawn() {
     // The overlay's layout depends only on the image size: draw it on a copy to find it.
     let scales = *renderer.scales();
     assert_eq!(scales, ColourScales::of_frames(&frames));
-    let overlay = frame_overlay(&frames[1], &scales, true);
+    let overlay = frame_overlay(&frames[1], &scales, &settings);
     assert_eq!(overlay.lines[0], "flexion 45.0°");
     // The rigid-flexion states are not equilibria, and the overlay says so.
     assert_eq!(overlay.lines[1], "step 2/3 · flexing · not converged");
@@ -491,26 +493,25 @@ fn render_reads_a_simulation_directory() {
     let read = Trajectory::read_dir(&simulation).unwrap();
     assert!(read.states.iter().all(|s| s.penetration_mm.is_none()));
     let mut mechanics = FrameMechanics::new(knee()).unwrap();
-    let recomputed = mechanics.frames_of(knee(), &read).unwrap();
-    let original = mechanics.frames_of(knee(), three_states()).unwrap();
+    let penetration = HeatmapQuantity::Penetration;
+    let recomputed = mechanics.frames_of(knee(), &read, penetration).unwrap();
+    let original = mechanics
+        .frames_of(knee(), three_states(), penetration)
+        .unwrap();
     for (a, b) in recomputed.iter().zip(&original) {
         assert!((a.flexion_deg - b.flexion_deg).abs() < 1e-9);
         assert_eq!(a.ligament_forces_n, b.ligament_forces_n);
         for c in 0..2 {
-            let worst = a.penetration_mm[c]
+            let worst = a.heatmap[c]
                 .iter()
-                .zip(&b.penetration_mm[c])
+                .zip(&b.heatmap[c])
                 .map(|(x, y)| (x - y).abs())
                 .fold(0.0f32, f32::max);
             assert!(worst < 1e-3, "compartment {c}: {worst} mm");
         }
     }
     assert!(
-        original[2]
-            .penetration_mm
-            .iter()
-            .flatten()
-            .any(|&d| d > 0.0),
+        original[2].heatmap.iter().flatten().any(|&d| d > 0.0),
         "rigid flexion to 90° puts the plates into the femoral cartilage"
     );
 
@@ -597,4 +598,63 @@ fn render_solves_a_flexion_sweep() {
         .unwrap()
         .to_rgba8();
     assert_ne!(first, last, "the knee moved between 0° and 2°");
+}
+
+/// `--heatmap pressure` colours the plates by contact pressure: per frame and compartment
+/// the pressure adds up, over the plate's vertex areas, to the contact force of the state,
+/// and the legend says pressure in MPa. `--heatmap none` draws plain cartilage and no
+/// heatmap legend.
+#[test]
+fn pressure_and_no_heatmap_exports() {
+    use kneesim::mechanics::contact::{Compartment, TibiofemoralContact};
+    let trajectory = three_states();
+    let mut mechanics = FrameMechanics::new(knee()).unwrap();
+    let frames = mechanics
+        .frames_of(knee(), trajectory, HeatmapQuantity::Pressure)
+        .unwrap();
+    let contact = TibiofemoralContact::from_model(knee()).unwrap();
+    let mut most_n = 0.0f64;
+    for (frame, state) in frames.iter().zip(&trajectory.states) {
+        for c in Compartment::ALL {
+            let areas = contact.plate(c).vertex_areas_mm2();
+            let force_n: f64 = frame.heatmap[c.index()]
+                .iter()
+                .zip(areas)
+                .map(|(&p, a)| f64::from(p) * a)
+                .sum();
+            let expected_n = state.contact[c.index()].force_n;
+            assert!(
+                (force_n - expected_n).abs() <= 1e-3 * expected_n + 1e-3,
+                "{c:?} at {}°: Σ P A = {force_n} N, contact force {expected_n} N",
+                frame.flexion_deg
+            );
+            most_n = most_n.max(force_n);
+        }
+    }
+    assert!(most_n > 50.0, "some frame is in contact: {most_n} N");
+    let settings = RenderSettings {
+        heatmap: HeatmapQuantity::Pressure,
+        ..small_settings()
+    };
+    let scales = ColourScales::of_frames(&frames);
+    let overlay = frame_overlay(&frames[2], &scales, &settings);
+    assert_eq!(overlay.legends[0].title, "pressure");
+    assert_eq!(overlay.legends[0].unit, "MPa");
+    let top = frames
+        .iter()
+        .flat_map(|f| f.heatmap.iter().flatten())
+        .fold(0.0f32, |m, &v| m.max(v));
+    assert!(scales.max_heatmap >= top && scales.max_heatmap < 2.5 * top);
+
+    let plain = mechanics
+        .frames_of(knee(), trajectory, HeatmapQuantity::None)
+        .unwrap();
+    assert!(plain.iter().all(|f| f.heatmap.iter().all(Vec::is_empty)));
+    let settings = RenderSettings {
+        heatmap: HeatmapQuantity::None,
+        ..small_settings()
+    };
+    let overlay = frame_overlay(&plain[2], &ColourScales::of_frames(&plain), &settings);
+    let titles: Vec<_> = overlay.legends.iter().map(|l| l.title.as_str()).collect();
+    assert_eq!(titles, ["ligament tension"]);
 }

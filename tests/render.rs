@@ -650,7 +650,7 @@ fn fxaa_reaches_the_whole_of_a_thick_ligament_line() {
 // Poses from the rigid-flexion hook (anatomy::jcs at 0°, 45°, 90°, the other coordinates held
 // at the MRI pose's) until the solver's passive flexion replaces them.
 
-use kneesim::export::content::{FlexionSweep, FrameContent, FrameMechanics};
+use kneesim::export::content::{FlexionSweep, FrameContent, FrameMechanics, HeatmapQuantity};
 use kneesim::export::render::{FrameRenderer, RenderSettings, frame_state};
 use kneesim::mechanics::contact::{BodyPoses, Compartment};
 
@@ -661,7 +661,9 @@ fn flexion_frames() -> &'static [FrameContent] {
         let sweep: FlexionSweep = "0:90:45".parse().unwrap();
         let mut mechanics = FrameMechanics::new(knee()).unwrap();
         let trajectory = mechanics.rigid_flexion(knee(), &sweep).unwrap();
-        mechanics.frames_of(knee(), &trajectory).unwrap()
+        mechanics
+            .frames_of(knee(), &trajectory, HeatmapQuantity::Penetration)
+            .unwrap()
     })
 }
 
@@ -674,6 +676,7 @@ fn golden_settings(view: View) -> RenderSettings {
         antialiasing: Antialiasing::Off,
         overlay: false,
         ligaments: true,
+        heatmap: HeatmapQuantity::Penetration,
     }
 }
 
@@ -928,9 +931,9 @@ fn penetration_heatmap_is_hot_over_the_contact() {
         caption: String::new(),
         poses,
         ligament_forces_n: vec![0.0; model.file.ligaments.len()],
-        penetration_mm: patches
+        heatmap: patches
             .clone()
-            .map(|p| p.penetration_mm.iter().map(|&d| d as f32).collect()),
+            .map(|p| HeatmapQuantity::Penetration.of(&p).unwrap()),
     };
     let max_mm = patches
         .iter()
@@ -940,7 +943,7 @@ fn penetration_heatmap_is_hot_over_the_contact() {
         model,
         &kneesim::export::render::ColourScales {
             max_force_n: 100.0,
-            max_penetration_mm: max_mm,
+            max_heatmap: max_mm,
         },
     )
     .unwrap();

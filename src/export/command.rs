@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::content::{FlexionSweep, solved_flexion};
+use super::content::{FlexionSweep, HeatmapQuantity, solved_flexion};
 use super::frames::{SequenceReport, SequenceTarget, check_target};
 use super::movie::FPS_RANGE;
 use super::render::{RenderSettings, render_trajectory};
@@ -65,6 +65,9 @@ pub struct RenderArgs {
     /// Leave out the ligaments.
     #[arg(long)]
     pub no_ligaments: bool,
+    /// What colours the tibial plates: penetration (mm), pressure (MPa) or none.
+    #[arg(long, value_enum, default_value_t = HeatmapQuantity::Penetration)]
+    pub heatmap: HeatmapQuantity,
 }
 
 /// Run `kneesim render`: check every argument and find the GPU before loading the model
@@ -123,6 +126,7 @@ pub fn run(
         antialiasing,
         overlay: !args.no_overlay,
         ligaments: !args.no_ligaments,
+        heatmap: args.heatmap,
     };
     render_trajectory(&gpu, &model, &trajectory, &settings, &target, progress)
 }

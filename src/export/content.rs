@@ -1,5 +1,5 @@
-//! What one exported frame shows — body poses, ligament tensions, per-vertex penetration of
-//! the tibial plates, its flexion angle and protocol step — from a [`Trajectory`] state and
+//! What one exported frame shows — body poses, ligament tensions, a per-vertex contact field
+//! of the tibial plates (penetration or pressure), its flexion angle and protocol step — from a [`Trajectory`] state and
 //! the model. GPU-free: the renderer turns a [`FrameContent`] into pixels
 //! (`export::render`).
 
@@ -81,6 +81,64 @@ impl FlexionSweep {
     }
 }
 
+/// Which per-vertex contact field colours the tibial plates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum HeatmapQuantity {
+    /// Plain cartilage.
+    None,
+    /// Penetration of the femoral into the tibial cartilage, mm.
+    #[default]
+    Penetration,
+    /// Contact pressure, MPa ([`PatchContact::pressure_mpa`]: the contact law's force shared
+    /// out over the vertices in contact, so that Σ P_i A_i is the compartment's force).
+    Pressure,
+}
+
+impl HeatmapQuantity {
+    pub const ALL: [HeatmapQuantity; 3] = [
+        HeatmapQuantity::None,
+        HeatmapQuantity::Penetration,
+        HeatmapQuantity::Pressure,
+    ];
+
+    /// The quantity's name in legends and menus ("none", "penetration", "pressure").
+    pub fn name(self) -> &'static str {
+        match self {
+            HeatmapQuantity::None => "none",
+            HeatmapQuantity::Penetration => "penetration",
+            HeatmapQuantity::Pressure => "pressure",
+        }
+    }
+
+    /// The unit of its values ("" for none).
+    pub fn unit(self) -> &'static str {
+        match self {
+            HeatmapQuantity::None => "",
+            HeatmapQuantity::Penetration => "mm",
+            HeatmapQuantity::Pressure => "MPa",
+        }
+    }
+
+    /// The name with its unit, e.g. "penetration (mm)".
+    pub fn label(self) -> String {
+        match self {
+            HeatmapQuantity::None => self.name().into(),
+            _ => format!("{} ({})", self.name(), self.unit()),
+        }
+    }
+
+    /// The quantity's per-vertex values in `patch` (in [`HeatmapQuantity::unit`]); `None`
+    /// for no heatmap.
+    pub fn of(self, patch: &PatchContact) -> Option<Vec<f32>> {
+        let values = match self {
+            HeatmapQuantity::None => return None,
+            HeatmapQuantity::Penetration => &patch.penetration_mm,
+            HeatmapQuantity::Pressure => &patch.pressure_mpa,
+        };
+        Some(values.iter().map(|&v| v as f32).collect())
+    }
+}
+
 /// One exported frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameContent {
@@ -93,9 +151,10 @@ pub struct FrameContent {
     pub poses: BodyPoses,
     /// Tension of each of the model's ligaments (N), in `model.file.ligaments` order.
     pub ligament_forces_n: Vec<f64>,
-    /// Penetration of each vertex of the medial and lateral tibial plates (mm), indexed by
-    /// `mechanics::contact::Compartment::index`, in the model's mesh vertex order.
-    pub penetration_mm: [Vec<f32>; 2],
+    /// The heatmap quantity at each vertex of the medial and lateral tibial plates (in its
+    /// unit), indexed by `mechanics::contact::Compartment::index`, in the model's mesh vertex
+    /// order; empty for no heatmap.
+    pub heatmap: [Vec<f32>; 2],
 }
 
 /// What frames need from the model's mechanics: the contact model (to recompute
@@ -136,8 +195,8 @@ impl FrameMechanics {
         })
     }
 
-    /// Per-vertex penetration of both tibial plates (mm) at `poses`, from the contact model
-    /// (quasi-static; about 1 ms), with the patches it came from.
+    /// The contact of both tibial plates at `poses` (per-vertex penetration and pressure
+    /// among it), from the contact model (quasi-static; well under a millisecond).
     pub fn contact_at(&mut self, poses: &BodyPoses) -> Result<[PatchContact; 2]> {
         self.contact.evaluate(
             poses,
@@ -147,12 +206,14 @@ impl FrameMechanics {
     }
 
     /// The frames of `trajectory`'s states. Ligament tensions come from the states (matched
-    /// to the model's ligaments by name); penetration from `State::penetration_mm`, or,
-    /// when a state does not carry it (read from disk), recomputed at the state's poses.
+    /// to the model's ligaments by name); the `heatmap` field recomputed at the state's
+    /// poses, except penetration that the state carries (a solved state in memory; one read
+    /// from disk does not).
     pub fn frames_of(
         &mut self,
         model: &KneeModel,
         trajectory: &Trajectory,
+        heatmap: HeatmapQuantity,
     ) -> Result<Vec<FrameContent>> {
         if trajectory.side != model.file.side {
             bail!(
@@ -200,11 +261,16 @@ impl FrameMechanics {
                             .map_or(0.0, |s| s.force_n)
                     })
                     .collect();
-                let penetration_mm = match &state.penetration_mm {
-                    Some(p) if [0, 1].map(|i| p[i].len()) == plate_sizes => p.clone(),
+                let heatmap = match (heatmap, &state.penetration_mm) {
+                    (HeatmapQuantity::None, _) => [Vec::new(), Vec::new()],
+                    (HeatmapQuantity::Penetration, Some(p))
+                        if [0, 1].map(|i| p[i].len()) == plate_sizes =>
+                    {
+                        p.clone()
+                    }
                     _ => self
                         .contact_at(&poses)?
-                        .map(|p| p.penetration_mm.iter().map(|&d| d as f32).collect()),
+                        .map(|p| heatmap.of(&p).unwrap_or_default()),
                 };
                 Ok(FrameContent {
                     step: state.step,
@@ -221,7 +287,7 @@ impl FrameMechanics {
                     ),
                     poses,
                     ligament_forces_n,
-                    penetration_mm,
+                    heatmap,
                 })
             })
             .collect()
@@ -269,7 +335,7 @@ impl FrameMechanics {
                     ligaments: self.ligament_samples(model, &poses)?,
                     contact: [0, 1].map(|i| contact_summary(&patches[i])),
                     penetration_mm: Some(
-                        patches.map(|p| p.penetration_mm.iter().map(|&d| d as f32).collect()),
+                        patches.map(|p| HeatmapQuantity::Penetration.of(&p).unwrap_or_default()),
                     ),
                     load: ExternalLoad::default(),
                     converged: false,

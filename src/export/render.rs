@@ -5,7 +5,7 @@
 
 use image::RgbaImage;
 
-use super::content::{FrameContent, FrameMechanics};
+use super::content::{FrameContent, FrameMechanics, HeatmapQuantity};
 use super::frames::{SequenceReport, SequenceTarget, write_sequence};
 use super::overlay::{Legend, Overlay};
 use crate::mechanics::contact::Compartment;
@@ -29,6 +29,8 @@ pub struct RenderSettings {
     pub overlay: bool,
     /// Draw the ligaments.
     pub ligaments: bool,
+    /// What colours the tibial plates.
+    pub heatmap: HeatmapQuantity,
 }
 
 impl Default for RenderSettings {
@@ -40,6 +42,7 @@ impl Default for RenderSettings {
             antialiasing: Antialiasing::Fxaa,
             overlay: true,
             ligaments: true,
+            heatmap: HeatmapQuantity::Penetration,
         }
     }
 }
@@ -49,28 +52,30 @@ impl Default for RenderSettings {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ColourScales {
     pub max_force_n: f32,
-    pub max_penetration_mm: f32,
+    /// Top of the heatmap's scale, in its quantity's unit.
+    pub max_heatmap: f32,
 }
 
 /// Smallest scale tops: a sequence with no tension or no contact still gets a legend.
 const MIN_FORCE_N: f32 = 10.0;
-const MIN_PENETRATION_MM: f32 = 0.1;
+/// In the heatmap quantity's unit (0.1 mm, 0.1 MPa).
+const MIN_HEATMAP: f32 = 0.1;
 
 impl ColourScales {
-    /// The largest tension and penetration over `frames`, each rounded up to a round number
-    /// (1, 2, 2.5 or 5 × 10^k).
+    /// The largest tension and heatmap value over `frames`, each rounded up to a round
+    /// number (1, 2, 2.5 or 5 × 10^k).
     pub fn of_frames(frames: &[FrameContent]) -> ColourScales {
         let max_force = frames
             .iter()
             .flat_map(|f| &f.ligament_forces_n)
             .fold(0.0f64, |m, &v| m.max(v)) as f32;
-        let max_depth = frames
+        let max_heatmap = frames
             .iter()
-            .flat_map(|f| f.penetration_mm.iter().flatten())
+            .flat_map(|f| f.heatmap.iter().flatten())
             .fold(0.0f32, |m, &v| m.max(v));
         ColourScales {
             max_force_n: round_up(max_force.max(MIN_FORCE_N)),
-            max_penetration_mm: round_up(max_depth.max(MIN_PENETRATION_MM)),
+            max_heatmap: round_up(max_heatmap.max(MIN_HEATMAP)),
         }
     }
 }
@@ -85,9 +90,9 @@ pub fn round_up(v: f32) -> f32 {
         .unwrap_or(10.0 * decade)
 }
 
-/// The scene of `model` for export: the tibial plates coloured by penetration up to
-/// `scales.max_penetration_mm` (their base colour where there is no contact), ligaments up
-/// to `scales.max_force_n`.
+/// The scene of `model` for export: the tibial plates coloured by the heatmap up to
+/// `scales.max_heatmap` (their base colour where there is no contact), ligaments up to
+/// `scales.max_force_n`.
 pub fn export_scene(model: &KneeModel, scales: &ColourScales) -> Result<Scene> {
     if model.meshes.is_empty() {
         return Err(Error::invalid("the model has no meshes to render"));
@@ -99,7 +104,7 @@ pub fn export_scene(model: &KneeModel, scales: &ColourScales) -> Result<Scene> {
             let n = scene.meshes[i].vertices.len();
             scene.meshes[i].material = Material::Cartilage {
                 scalar: Some(vec![0.0; n]),
-                scalar_max: scales.max_penetration_mm,
+                scalar_max: scales.max_heatmap,
             };
         }
     }
@@ -139,7 +144,7 @@ fn apply(m: &Transform, p: &[f32; 3]) -> [f32; 3] {
 }
 
 /// The [`FrameState`] of one frame: poses, tension of every ligament (hidden when
-/// `ligaments` is false) and the plates' penetration.
+/// `ligaments` is false) and the plates' heatmap.
 pub fn frame_state(
     model: &KneeModel,
     scene: &Scene,
@@ -152,7 +157,7 @@ pub fn frame_state(
     }
     for compartment in Compartment::ALL {
         if let Some(i) = scene.mesh_index(compartment.structure().name()) {
-            let values = &frame.penetration_mm[compartment.index()];
+            let values = &frame.heatmap[compartment.index()];
             if values.len() == scene.meshes[i].vertices.len() {
                 state.scalars.push((i, values.clone()));
             }
@@ -162,14 +167,21 @@ pub fn frame_state(
 }
 
 /// The overlay of one frame.
-pub fn frame_overlay(frame: &FrameContent, scales: &ColourScales, ligaments: bool) -> Overlay {
-    let mut legends = vec![Legend {
-        title: "penetration".into(),
-        max: scales.max_penetration_mm,
-        unit: "mm",
-        swatch: Some(("no contact", CARTILAGE_SRGB)),
-    }];
-    if ligaments {
+pub fn frame_overlay(
+    frame: &FrameContent,
+    scales: &ColourScales,
+    settings: &RenderSettings,
+) -> Overlay {
+    let mut legends = Vec::new();
+    if settings.heatmap != HeatmapQuantity::None {
+        legends.push(Legend {
+            title: settings.heatmap.name().into(),
+            max: scales.max_heatmap,
+            unit: settings.heatmap.unit(),
+            swatch: Some(("no contact", CARTILAGE_SRGB)),
+        });
+    }
+    if settings.ligaments {
         legends.push(Legend {
             title: "ligament tension".into(),
             max: scales.max_force_n,
@@ -245,7 +257,7 @@ impl FrameRenderer {
             self.settings.height,
         )?;
         if self.settings.overlay {
-            frame_overlay(frame, &self.scales, self.settings.ligaments).draw(&mut image);
+            frame_overlay(frame, &self.scales, &self.settings).draw(&mut image);
         }
         Ok(image)
     }
@@ -262,7 +274,7 @@ pub fn render_trajectory(
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport> {
     super::frames::check_target(target)?;
-    let frames = FrameMechanics::new(model)?.frames_of(model, trajectory)?;
+    let frames = FrameMechanics::new(model)?.frames_of(model, trajectory, settings.heatmap)?;
     render_sequence(gpu, model, &frames, settings, target, progress)
 }
 

@@ -828,6 +828,7 @@ impl ViewerApp {
             camera: self.state.camera(),
             view_size_px,
             preset: self.state.preset,
+            heatmap: self.state.heatmap,
             summary: serde_json::json!({
                 "kneesim_version": env!("CARGO_PKG_VERSION"),
                 "model": self.state.model.file.name,

@@ -12,6 +12,7 @@ use std::time::Duration;
 use eframe::egui;
 
 use super::task::Task;
+use crate::export::content::HeatmapQuantity;
 use crate::export::frames::SequenceTarget;
 use crate::export::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
@@ -63,6 +64,9 @@ pub struct ExportInput {
     pub view_size_px: [u32; 2],
     /// The camera preset last picked: the sequence's view.
     pub preset: View,
+    /// The heatmap shown: the sequence's too (its scale fitted to the sequence, as
+    /// `kneesim render` does, so that colours compare between frames).
+    pub heatmap: HeatmapQuantity,
     /// What goes into the CSV directory's `summary.json`.
     pub summary: serde_json::Value,
 }
@@ -150,6 +154,7 @@ pub fn sequence(
             view: input.preset,
             width: SEQUENCE_SIZE_PX[0],
             height: SEQUENCE_SIZE_PX[1],
+            heatmap: input.heatmap,
             ..RenderSettings::default()
         };
         let target = SequenceTarget {

@@ -7,6 +7,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::source::{flexion_range_deg, state_at_flexion};
 use crate::Result;
+pub use crate::export::content::HeatmapQuantity;
 use crate::mechanics::contact::{
     BodyPoses, Compartment, DepthRate, PatchContact, TibiofemoralContact,
 };
@@ -45,43 +46,6 @@ pub const LIGAMENT_GROUPS: [LigamentGroup; 5] = [
         members: &["OPL", "APL", "mCAP", "lCAP"],
     },
 ];
-
-/// What colours the tibial cartilage.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum HeatmapQuantity {
-    /// Plain cartilage.
-    None,
-    /// Penetration of the femoral into the tibial cartilage, mm.
-    Penetration,
-    /// Contact pressure, MPa ([`PatchContact::pressure_mpa`]: the contact law's force shared
-    /// out over the vertices in contact, so that Σ P_i A_i is the compartment's force).
-    Pressure,
-}
-
-impl HeatmapQuantity {
-    pub const ALL: [HeatmapQuantity; 3] = [
-        HeatmapQuantity::None,
-        HeatmapQuantity::Penetration,
-        HeatmapQuantity::Pressure,
-    ];
-
-    pub fn label(self) -> &'static str {
-        match self {
-            HeatmapQuantity::None => "none",
-            HeatmapQuantity::Penetration => "penetration (mm)",
-            HeatmapQuantity::Pressure => "pressure (MPa)",
-        }
-    }
-
-    /// The unit of the quantity's scale ("" for none).
-    pub fn unit(self) -> &'static str {
-        match self {
-            HeatmapQuantity::None => "",
-            HeatmapQuantity::Penetration => "mm",
-            HeatmapQuantity::Pressure => "MPa",
-        }
-    }
-}
 
 /// The contact model the heatmap is computed with, at the pose shown, and its last result:
 /// every state — solved, interpolated between steps, or read from a simulation's CSV files,
@@ -484,7 +448,7 @@ impl ViewerState {
             HeatmapQuantity::Penetration => self.heatmap_max_mm,
             HeatmapQuantity::Pressure => self.heatmap_max_mpa,
         };
-        let scale = 1.0 / f64::from(top.max(1e-6));
+        let scale = 1.0 / top.max(1e-6);
         let mut guard = self.heatmap_fields.lock().ok()?;
         let fields = guard.as_mut()?;
         if fields.last.as_ref().is_none_or(|(at, _)| at != poses) {
@@ -496,11 +460,8 @@ impl ViewerState {
         }
         let (_, patches) = fields.last.as_ref()?;
         Some(patches.each_ref().map(|patch| {
-            let values = match self.heatmap {
-                HeatmapQuantity::Pressure => &patch.pressure_mpa,
-                _ => &patch.penetration_mm,
-            };
-            values.iter().map(|&v| (v * scale) as f32).collect()
+            let values = self.heatmap.of(patch).unwrap_or_default();
+            values.into_iter().map(|v| v * scale).collect()
         }))
     }
 
