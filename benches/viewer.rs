@@ -9,6 +9,9 @@
 //! - `dragging_view_1280x720`: the same while the pointer is pressed (dragging the slider):
 //!   the view is drawn at half resolution each way.
 //! - `dragging_window_1280x720`: dragging in the default window (the whole UI 1280×720).
+//! - `scrubbing_simulation_1280x720`: scrubbing as above through the default simulation
+//!   (`kneesim simulate`: 4 cycles 0 → 112° → 0 at 1°, 897 states, as `kneesim view
+//!   --simulated OUT` shows it), whose plots hold 8 overlapping runs of every series.
 //! - `idle`: nothing changed; the 3D view is not redrawn (in a window eframe does not even
 //!   run such a frame: it repaints only on input or a worker's news).
 //! - `live_solve`: the worker's answer at a new angle between computed steps, from the request
@@ -95,6 +98,23 @@ fn frames(c: &mut Criterion) {
     press(&mut window, &app, true);
     c.bench_function("viewer_frame_dragging_window_1280x720", |b| {
         b.iter(|| scrub(&mut app, &mut window))
+    });
+    press(&mut window, &app, false);
+
+    let mut simulation = ViewerApp::new(
+        app.state.model.clone(),
+        StateSource::passive_flexion(PassiveFlexion::default()),
+        Some(&rs),
+        || {},
+    )
+    .unwrap();
+    simulation.wait_for_states();
+    assert_eq!(simulation.state.trajectory.states.len(), 897);
+    for _ in 0..2 {
+        ui.frame(&mut simulation, false).unwrap();
+    }
+    c.bench_function("viewer_frame_scrubbing_simulation_1280x720", |b| {
+        b.iter(|| scrub(&mut simulation, &mut ui))
     });
 }
 

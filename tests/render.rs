@@ -830,6 +830,57 @@ fn bones_only() {
     assert!(image.pixels().filter(|p| is_bone(p)).count() > 5000);
 }
 
+/// A large thin structure without a heatmap is drawn remeshed at `DISPLAY_EDGE_MM`: the
+/// femoral cartilage keeps its shape (volume within 1 %, bounds within 0.5 mm — the chord error of
+/// 1.6 mm edges over a rim of about 1 mm radius, L²/8r — still closed and outward) with about a quarter of the triangles, while the tibial plates (whose heatmap
+/// values are per vertex of the model's mesh) and the bones are drawn as they are.
+#[test]
+fn display_meshes_keep_the_shape_with_fewer_triangles() {
+    use kneesim::render::scene::display_mesh;
+    let model = knee();
+    let scene = Scene::from_model(model);
+    for (&structure, mesh) in &model.meshes {
+        let drawn = display_mesh(structure, mesh);
+        let shown = &scene.meshes[scene.mesh_index(structure.name()).unwrap()];
+        assert_eq!(
+            shown.triangles, drawn.triangles,
+            "{structure:?}: the scene draws it"
+        );
+        let plate = [
+            Structure::MedialTibialCartilage,
+            Structure::LateralTibialCartilage,
+        ]
+        .contains(&structure);
+        if plate || !structure.is_thin() || structure != Structure::FemoralCartilage {
+            assert_eq!(*drawn, *mesh, "{structure:?} is drawn as the model has it");
+            continue;
+        }
+        let ratio = drawn.triangles.len() as f64 / mesh.triangles.len() as f64;
+        assert!(
+            (0.15..0.45).contains(&ratio),
+            "{structure:?}: {ratio:.2} of the triangles"
+        );
+        let (v0, v1) = (mesh.signed_volume_mm3(), drawn.signed_volume_mm3());
+        assert!(
+            (v1 / v0 - 1.0).abs() < 0.01,
+            "{structure:?}: volume {v0} → {v1} mm³"
+        );
+        let ((a0, a1), (b0, b1)) = (mesh.bounds().unwrap(), drawn.bounds().unwrap());
+        assert!(
+            (a0 - b0).norm() < 0.5 && (a1 - b1).norm() < 0.5,
+            "{structure:?}: bounds {a0} {a1} → {b0} {b1}"
+        );
+        assert!(shown.closed, "{structure:?} stays closed and outward");
+    }
+    let femoral = &model.meshes[&Structure::FemoralCartilage];
+    assert!(
+        display_mesh(Structure::FemoralCartilage, femoral)
+            .triangles
+            .len()
+            < 15_000
+    );
+}
+
 /// Back faces of closed meshes are culled: the picture of the knee is the same as drawn
 /// two-sided (every back face is behind a front face), while an open surface seen from
 /// behind is still drawn.

@@ -7,6 +7,7 @@
 use nalgebra::{Isometry3, Matrix4, Point3};
 
 use crate::mechanics::contact::BodyPoses;
+use crate::mesh::TriMesh;
 use crate::model::{Attachment, Body, KneeModel, Side};
 use crate::structures::Structure;
 
@@ -145,14 +146,74 @@ impl Default for Scene {
     }
 }
 
+/// Edge length (mm) at which a large thin structure without a heatmap (the femoral
+/// cartilage) is drawn. Cartilage is meshed at 0.8 mm for the contact's ray casts (the
+/// import's default), which is 45 000 triangles for the femoral cartilage alone, most of it
+/// behind the femur in any view. A CPU rasteriser transforms and sets up every triangle on
+/// one thread, so that cartilage was a third of a frame's time; at 1.6 mm (isotropic
+/// remeshing, projected onto the original surface) it is a quarter of the triangles and
+/// looks the same at the viewer's and the exports' sizes.
+pub const DISPLAY_EDGE_MM: f64 = 1.6;
+
+/// Below this many triangles a mesh is drawn as it is: the small structures (patellar
+/// cartilage, menisci: 6–7 000 each) gain little, and at 1.6 mm a thin rim such as the top
+/// of the embedded patellar cartilage loses 1.7 mm.
+pub const DISPLAY_REMESH_MIN_TRIANGLES: usize = 20_000;
+
+/// The mesh drawn for `structure`: `mesh` itself, except a large thin structure (more than
+/// [`DISPLAY_REMESH_MIN_TRIANGLES`]) that carries no heatmap (not a tibial plate, whose
+/// heatmap values are per vertex of the model's mesh) and is meshed finer than
+/// [`DISPLAY_EDGE_MM`], which is remeshed at that edge length.
+pub fn display_mesh(structure: Structure, mesh: &TriMesh) -> std::borrow::Cow<'_, TriMesh> {
+    use std::borrow::Cow;
+    let plate = crate::mechanics::contact::Compartment::ALL
+        .iter()
+        .any(|c| c.structure() == structure);
+    if !structure.is_thin()
+        || plate
+        || mesh.triangles.len() <= DISPLAY_REMESH_MIN_TRIANGLES
+        || mean_edge_mm(mesh) >= 0.8 * DISPLAY_EDGE_MM
+    {
+        return Cow::Borrowed(mesh);
+    }
+    // Three passes: the shape is the input's (projection), only the sampling changes.
+    Cow::Owned(crate::mesh::remesh::isotropic_remesh(
+        mesh,
+        DISPLAY_EDGE_MM,
+        3,
+    ))
+}
+
+/// Mean length of `mesh`'s triangle edges (each interior edge counted twice), mm; 0 without
+/// triangles.
+fn mean_edge_mm(mesh: &TriMesh) -> f64 {
+    let v = &mesh.vertices;
+    let total: f64 = mesh
+        .triangles
+        .iter()
+        .map(|t| {
+            let [a, b, c] = t.map(|i| v[i as usize]);
+            (b - a).norm() + (c - b).norm() + (a - c).norm()
+        })
+        .sum();
+    if mesh.triangles.is_empty() {
+        0.0
+    } else {
+        total / (3 * mesh.triangles.len()) as f64
+    }
+}
+
 impl Scene {
     /// The scene of a knee model at its MRI pose: every structure's mesh, bones ivory,
-    /// cartilage and menisci bluish, each on its rigid body ([`bodies`]).
+    /// cartilage and menisci bluish, each on its rigid body ([`bodies`]); a large thin
+    /// structure that carries no heatmap drawn at [`DISPLAY_EDGE_MM`] ([`display_mesh`]).
     pub fn from_model(model: &KneeModel) -> Scene {
-        let meshes = model
-            .meshes
-            .iter()
-            .map(|(&structure, mesh)| SceneMesh {
+        use rayon::prelude::*;
+        let structures: Vec<_> = model.meshes.iter().collect();
+        let meshes = structures
+            .into_par_iter()
+            .map(|(&structure, mesh)| (structure, display_mesh(structure, mesh)))
+            .map(|(structure, mesh)| SceneMesh {
                 name: structure.name().to_string(),
                 vertices: mesh
                     .vertices
@@ -174,7 +235,7 @@ impl Scene {
                     Material::Bone
                 },
                 body: body_of(structure),
-                closed: crate::mesh::topology::check(mesh).is_closed_manifold_outward(),
+                closed: crate::mesh::topology::check(&mesh).is_closed_manifold_outward(),
             })
             .collect();
         Scene {
