@@ -47,8 +47,7 @@ fn frames(c: &mut Criterion) {
     let model = Arc::new(kneesim::import::embedded_model().unwrap().0);
     // Painted as a window paints (its surface format and egui's default options).
     let rs = render_state_painting(Painting::AsWindow).unwrap();
-    let mut app = ViewerApp::new(model, StateSource::prescribed(), Some(&rs), || {}).unwrap();
-    app.wait_for_states();
+    let mut app = ViewerApp::with_all_states(model, StateSource::prescribed(), Some(&rs)).unwrap();
     // Size the window so that the central 3D view is 1280×720: measure the panels once.
     let mut probe = HeadlessUi::new(&rs, 1600, 1000).unwrap();
     probe.frame(&mut app, false).unwrap();
@@ -101,14 +100,12 @@ fn frames(c: &mut Criterion) {
     });
     press(&mut window, &app, false);
 
-    let mut simulation = ViewerApp::new(
+    let mut simulation = ViewerApp::with_all_states(
         app.state.model.clone(),
         StateSource::passive_flexion(PassiveFlexion::default()),
         Some(&rs),
-        || {},
     )
     .unwrap();
-    simulation.wait_for_states();
     assert_eq!(simulation.state.trajectory.states.len(), 897);
     for _ in 0..2 {
         ui.frame(&mut simulation, false).unwrap();
@@ -125,14 +122,9 @@ fn live_solve(c: &mut Criterion) {
         max_flexion_deg: 60.0,
         step_deg: 5.0,
     };
-    let mut app = ViewerApp::new(
-        model.clone(),
-        StateSource::passive_flexion(protocol),
-        None,
-        || {},
-    )
-    .unwrap();
-    app.wait_for_states();
+    let app =
+        ViewerApp::with_all_states(model.clone(), StateSource::passive_flexion(protocol), None)
+            .unwrap();
     let at_35 = app
         .state
         .trajectory

@@ -1214,14 +1214,9 @@ fn heatmap_fields_follow_the_pose_for_solved_and_loaded_states() {
         max_flexion_deg: 30.0,
         step_deg: 10.0,
     };
-    let mut app = ViewerApp::new(
-        model.clone(),
-        StateSource::passive_flexion(protocol),
-        None,
-        || {},
-    )
-    .unwrap();
-    app.wait_for_states();
+    let app =
+        ViewerApp::with_all_states(model.clone(), StateSource::passive_flexion(protocol), None)
+            .unwrap();
     let solved = app.state.trajectory.clone();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");

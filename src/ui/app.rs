@@ -401,6 +401,18 @@ impl ViewerApp {
             .is_some_and(|f| self.state.live.as_ref().is_none_or(|(a, _)| *a != f))
     }
 
+    /// [`ViewerApp::new`] once every state of `source` is in (scripts, benchmarks, tests):
+    /// no repaint callback, the worker waited for.
+    pub fn with_all_states(
+        model: Arc<KneeModel>,
+        source: StateSource,
+        render_state: Option<&RenderState>,
+    ) -> Result<ViewerApp> {
+        let mut app = ViewerApp::new(model, source, render_state, || {})?;
+        app.wait_for_states();
+        Ok(app)
+    }
+
     /// Block until the worker has sent everything (tests, screenshots).
     pub fn wait_for_states(&mut self) {
         while self.worker.is_some() {
