@@ -487,6 +487,17 @@ fn live_solve_between_steps_is_a_converged_equilibrium() {
     assert!(harness.state().state.at_computed_state());
     assert!(harness.state().state.flexion_deg.abs() < 1e-6);
     assert!(!harness.state().live_solve_pending());
+    // Scrubbing through angles between the steps, a new one every frame: nothing is solved
+    // until the flexion rests.
+    for k in 0..10 {
+        harness
+            .state_mut()
+            .state
+            .set_flexion_deg(21.0 + f64::from(k) * 0.7);
+        harness.step();
+        assert!(!harness.state().live_solve_pending(), "asked at frame {k}");
+        assert!(harness.state().state.live.is_none());
+    }
     harness
         .get_by_role_and_label(Role::Slider, "flexion (°)")
         .set_value_accesskit(37.3);

@@ -116,6 +116,9 @@ pub struct ViewerApp {
     live: Option<LiveSolver>,
     /// The angle of the last live request, degrees.
     live_requested: Option<f64>,
+    /// The flexion of the previous frame, degrees: a live solve is asked for only once the
+    /// flexion rests (the same two frames running), not at every angle a scrub passes.
+    previous_flexion_deg: Option<f64>,
     /// The export directory as typed.
     pub export_dir: String,
     pub movie_format: &'static str,
@@ -167,6 +170,7 @@ impl ViewerApp {
             scenario_path: String::new(),
             live: None,
             live_requested: None,
+            previous_flexion_deg: None,
             export_dir: DEFAULT_EXPORT_DIR.into(),
             movie_format: "apng",
             export: None,
@@ -373,11 +377,18 @@ impl ViewerApp {
 
     /// Ask the live solver for the current flexion when it lies between computed states and
     /// nothing plays (each angle once).
-    fn request_live_solve(&mut self) {
+    fn request_live_solve(&mut self, ctx: &egui::Context) {
+        let flexion = self.state.flexion_deg;
+        let resting = self.previous_flexion_deg == Some(flexion);
+        self.previous_flexion_deg = Some(flexion);
         let Some(live) = &self.live else {
             return;
         };
-        let flexion = self.state.flexion_deg;
+        if !resting {
+            // One more frame to see whether it rests there (a window draws only on input).
+            ctx.request_repaint();
+            return;
+        }
         if self.state.playback.playing
             || self.live_requested == Some(flexion)
             || self.state.at_computed_state()
@@ -461,7 +472,7 @@ impl ViewerApp {
         self.keyboard(ui.ctx());
         let dt_s = ui.input(|i| f64::from(i.stable_dt).min(0.1));
         self.state.advance(dt_s);
-        self.request_live_solve();
+        self.request_live_solve(ui.ctx());
         if self.state.playback.playing || self.state.computing || self.busy() {
             ui.ctx().request_repaint();
         }
