@@ -415,9 +415,9 @@ impl ViewerState {
             return frame;
         };
         let forces: Vec<f64> = state.ligaments.iter().map(|l| l.force_n).collect();
-        let mut frame = FrameState::posed(&self.model, &state.body_poses(&self.frames), &forces);
-        self.hide_ligaments(&mut frame);
         let poses = state.body_poses(&self.frames);
+        let mut frame = FrameState::posed(&self.model, &poses, &forces);
+        self.hide_ligaments(&mut frame);
         if let Some(fields) = self.heatmap_at(&poses) {
             for (mesh, values) in self.plate_meshes.iter().zip(fields) {
                 if let Some(mesh) = mesh {
