@@ -172,7 +172,7 @@ pub fn display_mesh(structure: Structure, mesh: &TriMesh) -> std::borrow::Cow<'_
     if !structure.is_thin()
         || plate
         || mesh.triangles.len() <= DISPLAY_REMESH_MIN_TRIANGLES
-        || mean_edge_mm(mesh) >= 0.8 * DISPLAY_EDGE_MM
+        || crate::mesh::remesh::triangle_quality_stats(mesh).mean_edge_mm >= 0.8 * DISPLAY_EDGE_MM
     {
         return Cow::Borrowed(mesh);
     }
@@ -182,25 +182,6 @@ pub fn display_mesh(structure: Structure, mesh: &TriMesh) -> std::borrow::Cow<'_
         DISPLAY_EDGE_MM,
         3,
     ))
-}
-
-/// Mean length of `mesh`'s triangle edges (each interior edge counted twice), mm; 0 without
-/// triangles.
-fn mean_edge_mm(mesh: &TriMesh) -> f64 {
-    let v = &mesh.vertices;
-    let total: f64 = mesh
-        .triangles
-        .iter()
-        .map(|t| {
-            let [a, b, c] = t.map(|i| v[i as usize]);
-            (b - a).norm() + (c - b).norm() + (a - c).norm()
-        })
-        .sum();
-    if mesh.triangles.is_empty() {
-        0.0
-    } else {
-        total / (3 * mesh.triangles.len()) as f64
-    }
 }
 
 impl Scene {
