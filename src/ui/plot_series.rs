@@ -1,8 +1,8 @@
 //! The viewer's plot lines, drawn with only the points that show.
 //!
-//! On a CPU rasteriser every triangle costs about half a microsecond whatever its size, and
-//! egui draws a feathered line segment as four to six triangles: the fifteen ligament forces
-//! of a 4-cycle passive flexion (897 states) were 82 000 triangles, about 30 ms a frame. Two
+//! A CPU rasteriser sets up every triangle on one thread whatever its size, and egui draws a
+//! feathered line segment as four to six triangles: the fifteen ligament forces of a 4-cycle
+//! passive flexion (897 states) were 82 000 triangles, most of an idle frame's GPU time. Two
 //! reductions that change no pixel by more than [`TOLERANCE_PX`]:
 //!
 //! - a run of states monotone in x (a flexing or an extending phase) that retraces a run
