@@ -77,6 +77,9 @@ fn frames(c: &mut Criterion) {
         b.iter(|| scrub(&mut app, &mut ui))
     });
     press(&mut ui, &app, true);
+    // One dragged frame outside the measurement, so that the check below holds when a filter
+    // skips this case.
+    scrub(&mut app, &mut ui);
     c.bench_function("viewer_frame_dragging_view_1280x720", |b| {
         b.iter(|| scrub(&mut app, &mut ui))
     });
