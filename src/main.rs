@@ -138,9 +138,10 @@ struct ViewArgs {
     /// Flexion to show, degrees.
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     flexion: Option<f64>,
-    /// Size of the --screenshot image, pixels.
+    /// Width of the --screenshot image, pixels.
     #[arg(long, default_value_t = 1280)]
     width: u32,
+    /// Height of the --screenshot image, pixels.
     #[arg(long, default_value_t = 800)]
     height: u32,
 }
@@ -249,7 +250,7 @@ enum SideArg {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     #[cfg(feature = "gui")]
-    let opens_a_window = matches!(cli.command, Some(Command::View(_)));
+    let opens_a_window = matches!(&cli.command, Some(Command::View(v)) if v.screenshot.is_none());
     #[cfg(not(feature = "gui"))]
     let opens_a_window = false;
     if !opens_a_window {
@@ -290,7 +291,7 @@ fn main() -> ExitCode {
 /// XDG_RUNTIME_DIR is invalid or not set in the environment." for each try: alarming lines in
 /// the output of a run that works. An absolute `WAYLAND_DISPLAY` that does not exist makes
 /// the try fail silently (libwayland checks the runtime directory only for relative names).
-/// Not for `kneesim view`, which reads `WAYLAND_DISPLAY` to find a display.
+/// Not for `kneesim view` with a window, which reads `WAYLAND_DISPLAY` to find a display.
 fn quiet_wayland_probe() {
     if std::env::var_os("XDG_RUNTIME_DIR").is_none()
         && std::env::var_os("WAYLAND_DISPLAY").is_none()

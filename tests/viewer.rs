@@ -395,12 +395,17 @@ fn headless_screenshot_command_writes_the_whole_ui() {
         .args(["--flexion", "45", "--width", "1024", "--height", "640"])
         .env_remove("DISPLAY")
         .env_remove("WAYLAND_DISPLAY")
+        // As on a headless server: GL's Wayland probe would print an error line here.
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("WGPU_BACKEND")
         .output()
         .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // A run that works says nothing alarming (the Vulkan adapter is found before GL starts).
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        !stderr.lines().any(|l| l.to_lowercase().contains("error")),
+        "{stderr}"
     );
     let image = image::open(&file).unwrap().to_rgba8();
     assert_eq!(image.dimensions(), (1024, 640));

@@ -27,6 +27,37 @@ impl Default for AdapterChoice {
     }
 }
 
+impl AdapterChoice {
+    /// This choice, with every backend allowed narrowed to the primary ones (Vulkan, Metal,
+    /// DX12) when one of them has a matching adapter: GL through EGL probes for a Wayland
+    /// display when its instance starts and, on a headless machine, libwayland prints an
+    /// "error: XDG_RUNTIME_DIR is invalid" line, alarming in the output of a run that works.
+    /// So GL is started only when nothing else would do.
+    pub fn primary_first(&self) -> AdapterChoice {
+        if self.backends != wgpu::Backends::all() {
+            return self.clone();
+        }
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends: wgpu::Backends::PRIMARY,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
+        let adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY));
+        let name = self.name_contains.as_ref().map(|n| n.to_lowercase());
+        let found = adapters.iter().any(|a| {
+            name.as_ref()
+                .is_none_or(|n| a.get_info().name.to_lowercase().contains(n))
+        });
+        AdapterChoice {
+            backends: if found {
+                wgpu::Backends::PRIMARY
+            } else {
+                self.backends
+            },
+            name_contains: self.name_contains.clone(),
+        }
+    }
+}
+
 /// A wgpu device and queue with the adapter they came from.
 #[derive(Debug, Clone)]
 pub struct GpuDevice {
@@ -41,25 +72,15 @@ impl GpuDevice {
         GpuDevice::new(&AdapterChoice::default())
     }
 
-    /// A device on the adapter `choice` names. Logs the adapter to stderr; no matching
-    /// adapter is a one-line error.
-    ///
-    /// With every backend allowed, the primary ones (Vulkan, Metal, DX12) are searched first
-    /// and GL only without a match: GL through EGL probes for a Wayland display on start and
-    /// prints an "XDG_RUNTIME_DIR is invalid" line on a headless machine.
+    /// A device on the adapter `choice` names ([`AdapterChoice::primary_first`]). Logs the
+    /// adapter to stderr; no matching adapter is a one-line error.
     pub fn new(choice: &AdapterChoice) -> Result<GpuDevice> {
-        let search = |backends: wgpu::Backends| {
-            let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-                backends,
-                ..wgpu::InstanceDescriptor::new_without_display_handle()
-            });
-            pollster::block_on(select_adapter(&instance, choice))
-        };
-        let adapter = if choice.backends == wgpu::Backends::all() {
-            search(wgpu::Backends::PRIMARY).or_else(|_| search(choice.backends))?
-        } else {
-            search(choice.backends)?
-        };
+        let choice = choice.primary_first();
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends: choice.backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
+        let adapter = pollster::block_on(select_adapter(&instance, &choice))?;
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("kneesim render"),

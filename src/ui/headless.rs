@@ -14,8 +14,10 @@ use crate::{Error, Result};
 
 /// How egui-wgpu chooses the adapter of `choice` (the renderer's environment variables,
 /// `WGPU_BACKEND` and `WGPU_ADAPTER_NAME`): the first adapter whose name matches, in wgpu's
-/// order (Vulkan before GL).
+/// order (Vulkan before GL), GL started only without a match elsewhere
+/// ([`AdapterChoice::primary_first`]).
 pub fn wgpu_setup(choice: &AdapterChoice) -> WgpuSetup {
+    let choice = choice.primary_first();
     let mut setup = WgpuSetupCreateNew::without_display_handle();
     setup.instance_descriptor.backends = choice.backends;
     let name = choice.name_contains.as_ref().map(|n| n.to_lowercase());
