@@ -67,6 +67,19 @@ impl Motion {
         }
     }
 
+    /// Its positive direction in clinical words (the sign convention of the README's
+    /// joint-coordinate table; Grood & Suntay 1983), for a legend beside an axis that names
+    /// the quantity ("rotation (°)", "translation (mm)").
+    pub fn label(self) -> &'static str {
+        match self {
+            Motion::Abduction => "abduction (valgus)",
+            Motion::ExternalRotation => "external rotation",
+            Motion::MedialLateral => "lateral",
+            Motion::AnteriorPosterior => "anterior",
+            Motion::SuperiorInferior => "superior",
+        }
+    }
+
     /// The abbreviation of the paper's Table 1.
     pub fn abbreviation(self) -> &'static str {
         match self {

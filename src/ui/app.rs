@@ -9,7 +9,7 @@ use std::sync::Arc;
 use eframe::egui;
 use eframe::egui_wgpu::RenderState;
 use egui::{Key, Modifiers};
-use egui_plot::{Legend, Line, Plot, PlotPoints, VLine};
+use egui_plot::{Line, Plot, PlotPoints, VLine};
 
 use super::plot_series::{PixelScale, drawn_pieces};
 
@@ -1088,29 +1088,34 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
     };
     ui.columns(3, |columns| {
         // The two rotations, then the three translations.
-        for (column, (id, unit, motions)) in
-            [("rotations", "°", 0..2), ("translations", "mm", 2..5)]
-                .into_iter()
-                .enumerate()
+        for (column, (id, unit, motions)) in [
+            ("rotations", "rotation (°)", 0..2),
+            ("translations", "translation (mm)", 2..5),
+        ]
+        .into_iter()
+        .enumerate()
         {
             let lines: Vec<_> = motions
                 .map(|k| {
                     (
-                        Motion::ALL[k].column().to_string(),
+                        Motion::ALL[k].label().to_string(),
                         series_color(k),
                         motion(k),
                     )
                 })
                 .collect();
-            let size = columns[column].available_size_before_wrap();
-            plot(id, unit)
-                .legend(Legend::default())
-                .show(&mut columns[column], |p| {
-                    add_lines(p, [size.x, size.y], &lines);
-                    p.vline(marker.clone());
-                });
+            let ui = &mut columns[column];
+            legend_row(
+                ui,
+                lines.iter().map(|(name, color, _)| (name.as_str(), *color)),
+            );
+            let size = ui.available_size_before_wrap();
+            plot(id, unit).show(ui, |p| {
+                add_lines(p, [size.x, size.y], &lines);
+                p.vline(marker.clone());
+            });
         }
-        // Fifteen series: no legend; each ligament's swatch in the panel gives its colour.
+        // Fifteen series: each ligament's swatch in the panel gives its colour.
         let lines: Vec<_> = state
             .trajectory
             .ligaments
@@ -1127,11 +1132,28 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
                 (format!("{name} (N)"), series_color(i), series(forces))
             })
             .collect();
-        let size = columns[2].available_size_before_wrap();
-        plot("forces", "N").show(&mut columns[2], |p| {
+        let ui = &mut columns[2];
+        // A row as high as the legends beside it.
+        ui.horizontal(|ui| {
+            ui.label(egui::RichText::new("ligaments, coloured as in the list").small())
+        });
+        let size = ui.available_size_before_wrap();
+        plot("forces", "force (N)").show(ui, |p| {
             add_lines(p, [size.x, size.y], &lines);
             p.vline(marker.clone());
         });
+    });
+}
+
+/// A plot's legend as one row above it, so that it hides none of the lines: a swatch and a
+/// name per series.
+fn legend_row<'a>(ui: &mut egui::Ui, series: impl IntoIterator<Item = (&'a str, egui::Color32)>) {
+    ui.horizontal(|ui| {
+        for (name, color) in series {
+            let (swatch, _) = ui.allocate_exact_size(egui::vec2(12.0, 3.0), egui::Sense::hover());
+            ui.painter().rect_filled(swatch, 0.0, color);
+            ui.label(egui::RichText::new(name).small());
+        }
     });
 }
 
