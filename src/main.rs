@@ -93,6 +93,10 @@ enum Command {
     /// FRAMES/frame_00000.png, … with angle, step and colour legends, and optionally a movie.
     #[cfg(feature = "gui")]
     Render(kneesim::export::command::RenderArgs),
+    /// Write the posed knee of each state as VTK PolyData for ParaView: DIR/knee.pvd, one
+    /// .vtp per structure and state (the tibial plates with penetration and pressure) and one
+    /// of the ligaments (force and strain per line).
+    Vtp(kneesim::export::vtp::VtpArgs),
 }
 
 #[derive(clap::Args)]
@@ -275,6 +279,7 @@ fn main() -> ExitCode {
         Some(Command::CheckMesh { files }) => check_meshes(&files),
         #[cfg(feature = "gui")]
         Some(Command::Render(args)) => render(&args),
+        Some(Command::Vtp(args)) => vtp(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -649,12 +654,6 @@ fn view(args: &ViewArgs) -> Result<()> {
 fn render(args: &kneesim::export::command::RenderArgs) -> Result<()> {
     let solving = progress_bar(0, "solving");
     let rendering = progress_bar(0, "rendering frames");
-    fn follow(bar: &ProgressBar) -> impl Fn(usize, usize) + '_ {
-        |done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-        }
-    }
     let report =
         kneesim::export::command::run(args, load_model, &follow(&solving), &follow(&rendering))?;
     solving.finish_and_clear();
@@ -667,6 +666,33 @@ fn render(args: &kneesim::export::command::RenderArgs) -> Result<()> {
     if let Some(movie) = &report.movie {
         println!("movie written to {}", movie.display());
     }
+    Ok(())
+}
+
+/// A (done, total) callback that moves `bar`.
+fn follow(bar: &ProgressBar) -> impl Fn(usize, usize) + '_ {
+    |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    }
+}
+
+fn vtp(args: &kneesim::export::vtp::VtpArgs) -> Result<()> {
+    let solving = progress_bar(0, "solving");
+    let writing = progress_bar(0, "writing states");
+    let report = kneesim::export::vtp::run(args, load_model, &follow(&solving), &follow(&writing))?;
+    solving.finish_and_clear();
+    writing.finish_and_clear();
+    println!(
+        "{} states ({} .vtp files) written to {}; open {} in ParaView",
+        report.states,
+        report.files,
+        report.dir.display(),
+        report
+            .dir
+            .join(kneesim::export::vtp::COLLECTION_FILE)
+            .display()
+    );
     Ok(())
 }
 

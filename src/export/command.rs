@@ -3,22 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
-use super::content::{FlexionSweep, HeatmapQuantity, solved_flexion};
+use super::content::{FlexionSweep, HeatmapQuantity, exported_states};
 use super::frames::{SequenceReport, SequenceTarget, check_target};
 use super::movie::FPS_RANGE;
 use super::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
 use crate::render::{Antialiasing, GpuDevice, View};
-use crate::trajectory::Trajectory;
 use crate::{Error, Result};
-
-/// Default sweep without `--flexion` or `--simulated`: 0° to 90° in 1° steps, the range the
-/// paper validates against cadavers (7°–90°, Table 1a) from full extension.
-pub const DEFAULT_SWEEP: FlexionSweep = FlexionSweep {
-    from_deg: 0.0,
-    to_deg: 90.0,
-    step_deg: 1.0,
-};
 
 /// Render frames of the knee: a PNG sequence `FRAMES/frame_00000.png`, … and optionally a
 /// movie of them.
@@ -107,18 +98,7 @@ pub fn run(
     }
     let gpu = GpuDevice::headless()?;
     let model = load_model(args.model.as_deref())?;
-    let trajectory = match &args.simulated {
-        Some(dir) => Trajectory::read_dir(dir)?,
-        None => {
-            let sweep = args.flexion.unwrap_or(DEFAULT_SWEEP);
-            let total = sweep.angles_deg().len();
-            let mut solved = 0;
-            solved_flexion(&model, &sweep, |_| {
-                solved += 1;
-                solving(solved, total);
-            })?
-        }
-    };
+    let trajectory = exported_states(&model, args.simulated.as_deref(), args.flexion, solving)?;
     let settings = RenderSettings {
         view: args.view,
         width: args.width,

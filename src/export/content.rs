@@ -205,6 +205,11 @@ impl FrameMechanics {
         )
     }
 
+    /// The pose of both bodies at `state`.
+    pub fn poses_of(&self, state: &State) -> BodyPoses {
+        state.body_poses(&self.frames)
+    }
+
     /// The frames of `trajectory`'s states. Ligament tensions come from the states (matched
     /// to the model's ligaments by name); the `heatmap` field recomputed at the state's
     /// poses, except penetration that the state carries (a solved state in memory; one read
@@ -215,31 +220,7 @@ impl FrameMechanics {
         trajectory: &Trajectory,
         heatmap: HeatmapQuantity,
     ) -> Result<Vec<FrameContent>> {
-        if trajectory.side != model.file.side {
-            bail!(
-                "the simulation is of a {} knee, the model a {} one",
-                trajectory.side.name(),
-                model.file.side.name()
-            );
-        }
-        let columns: Vec<Option<usize>> = model
-            .file
-            .ligaments
-            .iter()
-            .map(|l| trajectory.ligament_index(&l.name))
-            .collect();
-        if let Some(missing) = model
-            .file
-            .ligaments
-            .iter()
-            .zip(&columns)
-            .find(|(l, c)| l.enabled && c.is_none())
-        {
-            bail!(
-                "the simulation has no ligament '{}' of the model (was it run on another model?)",
-                missing.0.name
-            );
-        }
+        let columns = ligament_columns(model, trajectory)?;
         let plate_sizes = [0, 1].map(|i| {
             self.contact
                 .plate(crate::mechanics::contact::Compartment::ALL[i])
@@ -253,7 +234,7 @@ impl FrameMechanics {
             .iter()
             .enumerate()
             .map(|(i, state)| {
-                let poses = state.body_poses(&self.frames);
+                let poses = self.poses_of(state);
                 let ligament_forces_n = columns
                     .iter()
                     .map(|c| {
@@ -396,6 +377,70 @@ impl FrameMechanics {
                 })
             })
             .collect()
+    }
+}
+
+/// For each of the model's ligaments, its column in `trajectory`'s states (matched by name;
+/// `None` for a disabled ligament the simulation did not carry). A simulation of the other
+/// side, or one without an enabled ligament of the model, is an error: it was run on another
+/// model.
+pub fn ligament_columns(model: &KneeModel, trajectory: &Trajectory) -> Result<Vec<Option<usize>>> {
+    if trajectory.side != model.file.side {
+        bail!(
+            "the simulation is of a {} knee, the model a {} one",
+            trajectory.side.name(),
+            model.file.side.name()
+        );
+    }
+    let columns: Vec<Option<usize>> = model
+        .file
+        .ligaments
+        .iter()
+        .map(|l| trajectory.ligament_index(&l.name))
+        .collect();
+    if let Some(missing) = model
+        .file
+        .ligaments
+        .iter()
+        .zip(&columns)
+        .find(|(l, c)| l.enabled && c.is_none())
+    {
+        bail!(
+            "the simulation has no ligament '{}' of the model (was it run on another model?)",
+            missing.0.name
+        );
+    }
+    Ok(columns)
+}
+
+/// Default sweep without `--flexion` or `--simulated`: 0° to 90° in 1° steps, the range the
+/// paper validates against cadavers (7°–90°, Table 1a) from full extension.
+pub const DEFAULT_SWEEP: FlexionSweep = FlexionSweep {
+    from_deg: 0.0,
+    to_deg: 90.0,
+    step_deg: 1.0,
+};
+
+/// The states an export shows: those of the simulation output directory `simulated`, or
+/// else the equilibria of `flexion` (default [`DEFAULT_SWEEP`]) solved on `model`, with
+/// `solving(done, total)` after each.
+pub fn exported_states(
+    model: &KneeModel,
+    simulated: Option<&std::path::Path>,
+    flexion: Option<FlexionSweep>,
+    solving: &dyn Fn(usize, usize),
+) -> Result<Trajectory> {
+    match simulated {
+        Some(dir) => Trajectory::read_dir(dir),
+        None => {
+            let sweep = flexion.unwrap_or(DEFAULT_SWEEP);
+            let total = sweep.angles_deg().len();
+            let mut solved = 0;
+            solved_flexion(model, &sweep, |_| {
+                solved += 1;
+                solving(solved, total);
+            })
+        }
     }
 }
 

@@ -1,6 +1,9 @@
-//! Export of results: PNG sequences and movies of rendered frames, with overlays.
+//! Export of results: PNG sequences and movies of rendered frames, with overlays, and VTK
+//! files of the posed knee.
 //!
 //! - [`content`]: what a frame shows (poses, ligament tensions, penetration), GPU-free.
+//! - [`vtp`]: posed meshes and ligaments of each state as VTK PolyData for ParaView (`kneesim
+//!   vtp`), GPU-free.
 //! - [`render`]: frames of a model drawn with the renderer, overlays on top (feature `gui`).
 //! - [`frames`]: the PNG sequence writer, encoding in parallel with rendering (`gui`).
 //! - [`movie`]: APNG, GIF and MP4 (through ffmpeg) movies (`gui`).
@@ -8,6 +11,7 @@
 //! - [`command`]: `kneesim render` (`gui`).
 
 pub mod content;
+pub mod vtp;
 
 #[cfg(feature = "gui")]
 pub mod command;

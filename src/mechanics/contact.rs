@@ -95,6 +95,33 @@ impl BodyPoses {
             tibia: Isometry3::identity(),
         }
     }
+
+    /// The pose of `body` (the fibula moves with the tibia).
+    pub fn of_body(&self, body: crate::model::Body) -> &Isometry3<f64> {
+        use crate::model::Body;
+        match body {
+            Body::Femur => &self.femur,
+            Body::Tibia | Body::Fibula => &self.tibia,
+        }
+    }
+
+    /// The pose `structure` moves with: the femur's for the femur and its cartilage, and for
+    /// the patella, which has no joint of its own in the tibiofemoral model (paper §2.1);
+    /// the tibia's for everything else (fibula, plates, menisci).
+    pub fn of_structure(&self, structure: Structure) -> &Isometry3<f64> {
+        match structure {
+            Structure::Femur
+            | Structure::FemoralCartilage
+            | Structure::Patella
+            | Structure::PatellarCartilage => &self.femur,
+            Structure::Tibia
+            | Structure::Fibula
+            | Structure::MedialTibialCartilage
+            | Structure::LateralTibialCartilage
+            | Structure::MedialMeniscus
+            | Structure::LateralMeniscus => &self.tibia,
+        }
+    }
 }
 
 /// Where the impact law's δ̇ comes from. It only feeds the damping term and vanishes at static

@@ -326,11 +326,7 @@ pub fn isometry_to_transform(pose: &Isometry3<f64>) -> Transform {
 
 /// An attachment's world position (mm) with its body at `poses`.
 pub fn posed_attachment(poses: &BodyPoses, attachment: &Attachment) -> [f32; 3] {
-    let pose = match attachment.body {
-        Body::Femur => &poses.femur,
-        Body::Tibia | Body::Fibula => &poses.tibia,
-    };
-    let p = pose * Point3::from(attachment.position_mm);
+    let p = poses.of_body(attachment.body) * Point3::from(attachment.position_mm);
     [p.x as f32, p.y as f32, p.z as f32]
 }
 
