@@ -102,21 +102,7 @@ pub fn write_directory_atomically(
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    if dir.exists() {
-        if !dir.is_dir() {
-            return Err(Error::file(dir, "exists and is not a directory"));
-        }
-        let empty = std::fs::read_dir(dir)
-            .map_err(|e| Error::io(dir, e))?
-            .next()
-            .is_none();
-        if !empty && !dir.join(MODEL_FILE).exists() && !dir.join(OUTPUT_MARKER).exists() {
-            return Err(Error::file(
-                dir,
-                "exists and is not a kneesim output directory; refusing to replace it",
-            ));
-        }
-    }
+    check_replaceable(dir)?;
     std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
     let name = dir
         .file_name()
@@ -140,6 +126,27 @@ pub fn write_directory_atomically(
     } else if let Err(e) = std::fs::rename(&tmp_path, dir) {
         let _ = std::fs::remove_dir_all(&tmp_path);
         return Err(Error::io(dir, e));
+    }
+    Ok(())
+}
+
+/// Whether [`write_directory_atomically`] may write `dir`: it does not exist, or it is an
+/// empty directory or an earlier kneesim output. For checking before long work.
+pub fn check_replaceable(dir: &Path) -> Result<()> {
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(Error::file(dir, "exists and is not a directory"));
+        }
+        let empty = std::fs::read_dir(dir)
+            .map_err(|e| Error::io(dir, e))?
+            .next()
+            .is_none();
+        if !empty && !dir.join(MODEL_FILE).exists() && !dir.join(OUTPUT_MARKER).exists() {
+            return Err(Error::file(
+                dir,
+                "exists and is not a kneesim output directory; refusing to replace it",
+            ));
+        }
     }
     Ok(())
 }

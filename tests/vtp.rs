@@ -348,3 +348,29 @@ fn every_zero_is_a_one_line_error() {
     assert!(errors[0].contains("--every 0"), "{stderr}");
     assert!(!out.exists());
 }
+
+#[test]
+fn a_directory_of_other_files_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let precious = dir.path().join("notes.txt");
+    std::fs::write(&precious, "mine").unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_kneesim"))
+        // A model directory that does not exist: refused before the model is even read.
+        .args([
+            "vtp",
+            "--model",
+            "/nonexistent/model",
+            "--flexion",
+            "0:90:1",
+            "-o",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(!run.status.success());
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.contains("error")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(errors[0].contains("refusing to replace"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(&precious).unwrap(), "mine");
+}

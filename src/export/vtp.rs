@@ -22,13 +22,16 @@
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
-use nalgebra::Point3;
+use nalgebra::{Isometry3, Point3};
 
 use super::content::{FlexionSweep, FrameMechanics, exported_states, ligament_columns};
-use crate::mechanics::contact::Compartment;
+use crate::mechanics::contact::{BodyPoses, Compartment, PatchContact};
+use crate::mesh::TriMesh;
 use crate::model::KneeModel;
-use crate::output::{OUTPUT_MARKER, write_atomically, write_directory_atomically};
-use crate::trajectory::Trajectory;
+use crate::output::{
+    OUTPUT_MARKER, check_replaceable, write_atomically, write_directory_atomically,
+};
+use crate::trajectory::{State, Trajectory};
 use crate::{Error, Result, bail};
 
 /// `kneesim vtp`: posed meshes and ligaments of each state for ParaView.
@@ -81,6 +84,7 @@ pub fn run(
             "--every 0: give a step of 1 or more",
         ));
     }
+    check_replaceable(&args.output)?;
     let model = load_model(args.model.as_deref())?;
     let trajectory = exported_states(&model, args.simulated.as_deref(), args.flexion, solving)?;
     write_series(&model, &trajectory, args.every, &args.output, progress)
@@ -114,54 +118,16 @@ pub fn write_series(
                 ("step", state.step as f64),
             ];
             for (&structure, mesh) in &model.meshes {
-                let pose = poses.of_structure(structure);
-                let points = mesh.vertices.iter().map(|v| to_f32(&(pose * v))).collect();
-                let mut point_data = Vec::new();
-                if let Some(c) = Compartment::ALL.iter().find(|c| c.structure() == structure) {
-                    let patch = &contact[c.index()];
-                    point_data.push(("penetration_mm", to_f32s(&patch.penetration_mm)));
-                    point_data.push(("pressure_mpa", to_f32s(&patch.pressure_mpa)));
-                }
-                let piece = PolyData {
-                    points,
-                    cells: Cells::Polys(mesh.triangles.iter().map(|t| t.to_vec()).collect()),
-                    point_data,
-                    cell_data: Vec::new(),
-                    field,
-                };
+                let plate = Compartment::ALL
+                    .iter()
+                    .find(|c| c.structure() == structure)
+                    .map(|c| &contact[c.index()]);
+                let piece = mesh_piece(mesh, poses.of_structure(structure), plate, field);
                 let file = format!("{}_{t:05}.vtp", structure.name());
                 write_atomically(&tmp.join(&file), |w| piece.write(w))?;
                 collection.push((t, structure.name().to_string(), file));
             }
-            let mut points = Vec::new();
-            let mut lines = Vec::new();
-            let (mut index, mut force_n, mut strain) = (Vec::new(), Vec::new(), Vec::new());
-            for (k, (ligament, column)) in model.file.ligaments.iter().zip(&columns).enumerate() {
-                let Some(sample) = column.and_then(|c| state.ligaments.get(c)) else {
-                    continue;
-                };
-                let first = points.len() as u32;
-                for a in &ligament.path {
-                    points.push(to_f32(
-                        &(poses.of_body(a.body) * Point3::from(a.position_mm)),
-                    ));
-                }
-                lines.push((first..points.len() as u32).collect());
-                index.push(k as f32);
-                force_n.push(sample.force_n as f32);
-                strain.push(sample.strain as f32);
-            }
-            let piece = PolyData {
-                points,
-                cells: Cells::Lines(lines),
-                point_data: Vec::new(),
-                cell_data: vec![
-                    ("ligament", index),
-                    ("force_n", force_n),
-                    ("strain", strain),
-                ],
-                field,
-            };
+            let piece = ligament_piece(model, &columns, state, &poses, field);
             let file = format!("ligaments_{t:05}.vtp");
             write_atomically(&tmp.join(&file), |w| piece.write(w))?;
             collection.push((t, "ligaments".to_string(), file));
@@ -200,6 +166,69 @@ pub fn write_series(
         states: chosen.len(),
         files,
     })
+}
+
+/// `mesh` at `pose`, with a tibial plate's contact fields.
+fn mesh_piece<'a>(
+    mesh: &TriMesh,
+    pose: &Isometry3<f64>,
+    plate: Option<&PatchContact>,
+    field: [(&'a str, f64); 2],
+) -> PolyData<'a> {
+    let point_data = match plate {
+        Some(patch) => vec![
+            ("penetration_mm", to_f32s(&patch.penetration_mm)),
+            ("pressure_mpa", to_f32s(&patch.pressure_mpa)),
+        ],
+        None => Vec::new(),
+    };
+    PolyData {
+        points: mesh.vertices.iter().map(|v| to_f32(&(pose * v))).collect(),
+        cells: Cells::Polys(mesh.triangles.iter().map(|t| t.to_vec()).collect()),
+        point_data,
+        cell_data: Vec::new(),
+        field,
+    }
+}
+
+/// One polyline per ligament the state carries (the model's ligament `k` in state column
+/// `columns[k]`) through its attachments at `poses`, with its index, force and strain.
+fn ligament_piece<'a>(
+    model: &KneeModel,
+    columns: &[Option<usize>],
+    state: &State,
+    poses: &BodyPoses,
+    field: [(&'a str, f64); 2],
+) -> PolyData<'a> {
+    let mut points = Vec::new();
+    let mut lines = Vec::new();
+    let (mut index, mut force_n, mut strain) = (Vec::new(), Vec::new(), Vec::new());
+    for (k, (ligament, column)) in model.file.ligaments.iter().zip(columns).enumerate() {
+        let Some(sample) = column.and_then(|c| state.ligaments.get(c)) else {
+            continue;
+        };
+        let first = points.len() as u32;
+        for a in &ligament.path {
+            points.push(to_f32(
+                &(poses.of_body(a.body) * Point3::from(a.position_mm)),
+            ));
+        }
+        lines.push((first..points.len() as u32).collect());
+        index.push(k as f32);
+        force_n.push(sample.force_n as f32);
+        strain.push(sample.strain as f32);
+    }
+    PolyData {
+        points,
+        cells: Cells::Lines(lines),
+        point_data: Vec::new(),
+        cell_data: vec![
+            ("ligament", index),
+            ("force_n", force_n),
+            ("strain", strain),
+        ],
+        field,
+    }
 }
 
 fn to_f32(p: &Point3<f64>) -> [f32; 3] {
