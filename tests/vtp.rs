@@ -332,20 +332,27 @@ fn a_simulation_of_another_model_writes_nothing() {
     assert!(!out.exists());
 }
 
-#[test]
-fn every_zero_is_a_one_line_error() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("vtp");
+/// `kneesim vtp ARGS -o OUT` fails with one error line containing `needle`.
+fn fails_in_one_line(args: &[&str], out: &Path, needle: &str) {
     let run = Command::new(env!("CARGO_BIN_EXE_kneesim"))
-        .args(["vtp", "--every", "0", "-o"])
-        .arg(&out)
+        .arg("vtp")
+        .args(args)
+        .arg("-o")
+        .arg(out)
         .output()
         .unwrap();
     assert!(!run.status.success());
     let stderr = String::from_utf8_lossy(&run.stderr);
     let errors: Vec<&str> = stderr.lines().filter(|l| l.contains("error")).collect();
     assert_eq!(errors.len(), 1, "{stderr}");
-    assert!(errors[0].contains("--every 0"), "{stderr}");
+    assert!(errors[0].contains(needle), "{stderr}");
+}
+
+#[test]
+fn every_zero_is_a_one_line_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("vtp");
+    fails_in_one_line(&["--every", "0"], &out, "--every 0");
     assert!(!out.exists());
 }
 
@@ -354,23 +361,11 @@ fn a_directory_of_other_files_is_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let precious = dir.path().join("notes.txt");
     std::fs::write(&precious, "mine").unwrap();
-    let run = Command::new(env!("CARGO_BIN_EXE_kneesim"))
-        // A model directory that does not exist: refused before the model is even read.
-        .args([
-            "vtp",
-            "--model",
-            "/nonexistent/model",
-            "--flexion",
-            "0:90:1",
-            "-o",
-        ])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(!run.status.success());
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    let errors: Vec<&str> = stderr.lines().filter(|l| l.contains("error")).collect();
-    assert_eq!(errors.len(), 1, "{stderr}");
-    assert!(errors[0].contains("refusing to replace"), "{stderr}");
+    // A model directory that does not exist: refused before the model is even read.
+    fails_in_one_line(
+        &["--model", "/nonexistent/model", "--flexion", "0:90:1"],
+        dir.path(),
+        "refusing to replace",
+    );
     assert_eq!(std::fs::read_to_string(&precious).unwrap(), "mine");
 }

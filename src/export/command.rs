@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::content::{FlexionSweep, HeatmapQuantity, exported_states};
+use super::content::{HeatmapQuantity, StatesArgs};
 use super::frames::{SequenceReport, SequenceTarget, check_target};
 use super::movie::FPS_RANGE;
 use super::render::{RenderSettings, render_trajectory};
@@ -15,16 +15,8 @@ use crate::{Error, Result};
 /// movie of them.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RenderArgs {
-    /// Model directory (default: import the embedded knee in memory).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Simulation output directory (`kneesim simulate -o OUT`) whose states to render.
-    #[arg(long, value_name = "OUT", conflicts_with = "flexion")]
-    pub simulated: Option<PathBuf>,
-    /// Flexion angles FROM:TO:STEP in degrees [default: 0:90:1], solved for quasi-static
-    /// equilibrium in order (passive flexion, paper §2.3.5).
-    #[arg(long, value_name = "FROM:TO:STEP")]
-    pub flexion: Option<FlexionSweep>,
+    #[command(flatten)]
+    pub states: StatesArgs,
     /// Camera: lateral, anterior, posterior, medial, superior or isometric.
     #[arg(long, default_value = "lateral")]
     pub view: View,
@@ -62,7 +54,7 @@ pub struct RenderArgs {
 }
 
 /// Run `kneesim render`: check every argument and find the GPU before loading the model
-/// with `load_model(args.model)`, then solve the sweep (or read the simulation) and write
+/// with `load_model(args.states.model)`, then solve the sweep (or read the simulation) and write
 /// the frames. `solving(done, total)` follows the solved angles, `progress(done, total)`
 /// the rendered frames.
 pub fn run(
@@ -97,8 +89,8 @@ pub fn run(
         ));
     }
     let gpu = GpuDevice::headless()?;
-    let model = load_model(args.model.as_deref())?;
-    let trajectory = exported_states(&model, args.simulated.as_deref(), args.flexion, solving)?;
+    let model = load_model(args.states.model.as_deref())?;
+    let trajectory = args.states.states(&model, solving)?;
     let settings = RenderSettings {
         view: args.view,
         width: args.width,

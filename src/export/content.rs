@@ -421,25 +421,37 @@ pub const DEFAULT_SWEEP: FlexionSweep = FlexionSweep {
     step_deg: 1.0,
 };
 
-/// The states an export shows: those of the simulation output directory `simulated`, or
-/// else the equilibria of `flexion` (default [`DEFAULT_SWEEP`]) solved on `model`, with
-/// `solving(done, total)` after each.
-pub fn exported_states(
-    model: &KneeModel,
-    simulated: Option<&std::path::Path>,
-    flexion: Option<FlexionSweep>,
-    solving: &dyn Fn(usize, usize),
-) -> Result<Trajectory> {
-    match simulated {
-        Some(dir) => Trajectory::read_dir(dir),
-        None => {
-            let sweep = flexion.unwrap_or(DEFAULT_SWEEP);
-            let total = sweep.angles_deg().len();
-            let mut solved = 0;
-            solved_flexion(model, &sweep, |_| {
-                solved += 1;
-                solving(solved, total);
-            })
+/// Which knee and which of its states an export shows (`kneesim render`, `kneesim vtp`).
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct StatesArgs {
+    /// Model directory (default: import the embedded knee in memory).
+    #[arg(long)]
+    pub model: Option<std::path::PathBuf>,
+    /// Simulation output directory (`kneesim simulate -o OUT`) whose states to export.
+    #[arg(long, value_name = "OUT", conflicts_with = "flexion")]
+    pub simulated: Option<std::path::PathBuf>,
+    /// Flexion angles FROM:TO:STEP in degrees [default: 0:90:1], solved for quasi-static
+    /// equilibrium in order (passive flexion, paper §2.3.5).
+    #[arg(long, value_name = "FROM:TO:STEP")]
+    pub flexion: Option<FlexionSweep>,
+}
+
+impl StatesArgs {
+    /// The states: those of the simulation output directory `simulated`, or else the
+    /// equilibria of `flexion` (default [`DEFAULT_SWEEP`]) solved on `model`, with
+    /// `solving(done, total)` after each.
+    pub fn states(&self, model: &KneeModel, solving: &dyn Fn(usize, usize)) -> Result<Trajectory> {
+        match &self.simulated {
+            Some(dir) => Trajectory::read_dir(dir),
+            None => {
+                let sweep = self.flexion.unwrap_or(DEFAULT_SWEEP);
+                let total = sweep.angles_deg().len();
+                let mut solved = 0;
+                solved_flexion(model, &sweep, |_| {
+                    solved += 1;
+                    solving(solved, total);
+                })
+            }
         }
     }
 }

@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Point3};
 
-use super::content::{FlexionSweep, FrameMechanics, exported_states, ligament_columns};
+use super::content::{FrameMechanics, StatesArgs, ligament_columns};
 use crate::mechanics::contact::{BodyPoses, Compartment, PatchContact};
 use crate::mesh::TriMesh;
 use crate::model::KneeModel;
@@ -37,16 +37,8 @@ use crate::{Error, Result, bail};
 /// `kneesim vtp`: posed meshes and ligaments of each state for ParaView.
 #[derive(Debug, Clone, clap::Args)]
 pub struct VtpArgs {
-    /// Model directory (default: import the embedded knee in memory).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// Simulation output directory (`kneesim simulate -o OUT`) whose states to write.
-    #[arg(long, value_name = "OUT", conflicts_with = "flexion")]
-    pub simulated: Option<PathBuf>,
-    /// Flexion angles FROM:TO:STEP in degrees [default: 0:90:1], solved for quasi-static
-    /// equilibrium in order (passive flexion, paper §2.3.5).
-    #[arg(long, value_name = "FROM:TO:STEP")]
-    pub flexion: Option<FlexionSweep>,
+    #[command(flatten)]
+    pub states: StatesArgs,
     /// Write every Nth state only (the first always): a 897-state simulation is ~2.4 GB at
     /// every state.
     #[arg(long, value_name = "N", default_value_t = 1)]
@@ -69,7 +61,7 @@ pub struct VtpReport {
 /// The collection file ParaView opens.
 pub const COLLECTION_FILE: &str = "knee.pvd";
 
-/// Run `kneesim vtp`: load the model with `load_model(args.model)`, solve the sweep (or read
+/// Run `kneesim vtp`: load the model with `load_model(args.states.model)`, solve the sweep (or read
 /// the simulation), write the files. `solving` and `progress` get (done, total) of the
 /// solved angles and the written states.
 pub fn run(
@@ -85,8 +77,8 @@ pub fn run(
         ));
     }
     check_replaceable(&args.output)?;
-    let model = load_model(args.model.as_deref())?;
-    let trajectory = exported_states(&model, args.simulated.as_deref(), args.flexion, solving)?;
+    let model = load_model(args.states.model.as_deref())?;
+    let trajectory = args.states.states(&model, solving)?;
     write_series(&model, &trajectory, args.every, &args.output, progress)
 }
 
