@@ -467,6 +467,7 @@ impl ViewerApp {
 
     /// One frame of the whole UI.
     pub fn ui(&mut self, ui: &mut egui::Ui) {
+        square_widgets(ui.ctx());
         self.poll_source();
         self.poll_tasks();
         self.keyboard(ui.ctx());
@@ -1174,6 +1175,28 @@ fn add_lines(
             );
         }
     }
+}
+
+/// Square corners on every widget (once per context): on a CPU rasteriser every triangle
+/// costs, and a rounded, feathered rectangle is several times a square one's triangles (the
+/// `--bench viewer` scrubbing frame took 27.1 ms with egui's 2 px corners and 24.8 ms
+/// without, quiet machine, 2026-12-13).
+fn square_widgets(ctx: &egui::Context) {
+    if ctx.global_style().visuals.widgets.inactive.corner_radius == egui::CornerRadius::ZERO {
+        return;
+    }
+    ctx.all_styles_mut(|style| {
+        let w = &mut style.visuals.widgets;
+        for visuals in [
+            &mut w.noninteractive,
+            &mut w.inactive,
+            &mut w.hovered,
+            &mut w.active,
+            &mut w.open,
+        ] {
+            visuals.corner_radius = egui::CornerRadius::ZERO;
+        }
+    });
 }
 
 /// The parts of `outer` around `inner` (which lies inside it): the full-width bands above
