@@ -685,6 +685,80 @@ fn scenario_acl_deficient_resolves_without_the_acl() {
 }
 
 #[test]
+fn a_re_solve_keeps_the_run_before_as_a_faded_reference() {
+    use kneesim::ui::Scenario;
+    // The Lachman and drawer tests, where the ACL matters.
+    let drawer = ProtocolChoice::Clinical(ClinicalProtocol::Drawer);
+    let mut harness = viewer_of(StateSource::Solver(drawer), true);
+    harness.run();
+    let intact = harness.state().state.trajectory.states.clone();
+    assert!(harness.state().state.reference.is_none());
+    let resolve = |harness: &mut Harness<'static, ViewerApp>, scenario: Scenario| {
+        harness.state_mut().choose(drawer, scenario);
+        harness.state_mut().wait_for_states();
+        harness.run();
+    };
+    resolve(&mut harness, Scenario::AclDeficient);
+    let state = &harness.state().state;
+    let reference = state
+        .reference
+        .as_ref()
+        .expect("no reference after the re-solve");
+    assert_eq!(reference.label, "intact");
+    assert_eq!(reference.states.len(), intact.len());
+    for (kept, solved) in reference.states.iter().zip(&intact) {
+        assert_eq!(free_coordinates(kept), free_coordinates(solved));
+    }
+    // At the Lachman test's anterior peak.
+    harness.state_mut().state.set_step(25);
+    harness.run();
+    harness.snapshot("viewer_acl_deficient_against_intact");
+    // Its lines are drawn: switching them off changes the plots below their legends.
+    let with = harness.render().unwrap();
+    harness.get_by_label("faded: intact").click();
+    harness.run();
+    assert!(!harness.state().state.show_reference);
+    let without = harness.render().unwrap();
+    let plots = egui::Rect::from_min_max(egui::pos2(255.0, 632.0), egui::pos2(1280.0, 800.0));
+    let changed = count_changed(&with, &without, plots);
+    assert!(changed > 100, "{changed} plot pixels changed");
+
+    // Back to intact: the ACL-deficient run is the reference; a ligament taken out by hand
+    // is named in it.
+    resolve(&mut harness, Scenario::Intact);
+    assert_eq!(
+        harness.state().state.reference.as_ref().unwrap().label,
+        "ACL-deficient"
+    );
+    let aacl = harness
+        .state()
+        .state
+        .trajectory
+        .ligament_index("aACL")
+        .unwrap();
+    let pacl = harness
+        .state()
+        .state
+        .trajectory
+        .ligament_index("pACL")
+        .unwrap();
+    for index in [aacl, pacl] {
+        harness.state_mut().set_in_mechanics(index, false);
+        harness.state_mut().wait_for_states();
+    }
+    assert_eq!(
+        harness.state().state.reference.as_ref().unwrap().label,
+        "intact −aACL"
+    );
+    // Another protocol has other steps: nothing to compare with.
+    harness.state_mut().choose(
+        ProtocolChoice::Clinical(ClinicalProtocol::VarusValgus),
+        Scenario::Intact,
+    );
+    assert!(harness.state().state.reference.is_none());
+}
+
+#[test]
 fn dragging_draws_at_reduced_resolution_then_full() {
     let mut harness = viewer();
     harness.run();

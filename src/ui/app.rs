@@ -17,7 +17,7 @@ use super::choice::{ProtocolChoice, Scenario};
 use super::exports::{self, ExportInput};
 use super::live::{LiveRequest, LiveSolver, free_coordinates};
 use super::source::{SourceEvent, Worker, dependent_motions, flexion_steps_deg};
-use super::state::{HeatmapQuantity, LIGAMENT_GROUPS, ViewerState, load_label};
+use super::state::{HeatmapQuantity, LIGAMENT_GROUPS, ReferenceRun, ViewerState, load_label};
 use super::task::Task;
 use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
@@ -77,6 +77,8 @@ const PRESET_KEYS: [(Key, View); 6] = [
 
 /// Orbit per dragged point, radians.
 const ORBIT_RAD_PER_POINT: f32 = 0.01;
+/// The reference run's lines: their motion's colour at this opacity.
+const REFERENCE_FADE: f32 = 0.5;
 /// Zoom per scrolled point: distance × (1 + this)^(−points).
 const ZOOM_PER_POINT: f32 = 0.002;
 /// Where exports go unless the user types another directory.
@@ -113,6 +115,8 @@ pub struct ViewerApp {
     pub scenario_path: String,
     /// Per ligament: the user's "remove from / restore to mechanics", over the scenario.
     mechanics_overrides: Vec<Option<bool>>,
+    /// What the computed run shown solves ([`ReferenceRun::label`]).
+    run_label: String,
     live: Option<LiveSolver>,
     /// The angle of the last live request, degrees.
     live_requested: Option<f64>,
@@ -164,6 +168,7 @@ impl ViewerApp {
             scene_size_px: [1280, 720],
             computed: None,
             mechanics_overrides: vec![None; model.file.ligaments.len()],
+            run_label: String::new(),
             base_model: model,
             scenario: Scenario::Intact,
             scenario_files: Vec::new(),
@@ -187,6 +192,7 @@ impl ViewerApp {
     fn set_source(&mut self, source: StateSource) {
         self.worker = None;
         self.computed = None;
+        self.state.reference = None;
         self.state.trajectory.states.clear();
         self.state.step = None;
         self.state.live = None;
@@ -199,40 +205,66 @@ impl ViewerApp {
             }
             computed => {
                 self.computed = Some(computed);
-                self.start_worker();
+                self.start_worker(false);
             }
         }
     }
 
     /// The model the protocol runs on: the opened one in the scenario, with the user's
-    /// removals from (and restorations to) the mechanics.
-    fn mechanics_model(&self) -> Result<KneeModel> {
+    /// removals from (and restorations to) the mechanics; and its [`ReferenceRun::label`].
+    fn mechanics_model(&self) -> Result<(KneeModel, String)> {
         let mut model = self.scenario.apply(&self.base_model)?;
+        let mut label = self.scenario.label();
         for (ligament, choice) in model
             .file
             .ligaments
             .iter_mut()
             .zip(&self.mechanics_overrides)
         {
-            if let Some(enabled) = choice {
-                ligament.enabled = *enabled;
+            if let Some(enabled) = *choice {
+                if ligament.enabled != enabled {
+                    let sign = if enabled { '+' } else { '−' };
+                    label.push_str(&format!(" {sign}{}", ligament.name));
+                }
+                ligament.enabled = enabled;
             }
         }
-        Ok(model)
+        Ok((model, label))
     }
 
     /// (Re)compute the states of the current model on a worker thread; a worker still
-    /// running is cancelled (dropping it stops it before its next step).
-    fn start_worker(&mut self) {
+    /// running is cancelled (dropping it stops it before its next step). With `compare`
+    /// (the same protocol re-solved on another knee), the finished run shown so far becomes
+    /// the plots' reference; without, the reference is dropped.
+    fn start_worker(&mut self, compare: bool) {
         let wake = self.wake.clone();
         let wake = move || wake();
-        let model = match self.mechanics_model() {
-            Ok(model) => Arc::new(model),
+        let (model, label) = match self.mechanics_model() {
+            Ok((model, label)) => (Arc::new(model), label),
             Err(e) => {
                 self.state.error = Some(format!("scenario {}: {e}", self.scenario.label()));
                 return;
             }
         };
+        let finished = self.worker.is_none() && !self.state.trajectory.states.is_empty();
+        if !compare {
+            self.state.reference = None;
+        } else if finished && label != self.run_label {
+            self.state.reference = Some(ReferenceRun {
+                label: self.run_label.clone(),
+                states: self.state.trajectory.states.clone(),
+            });
+        }
+        // A reference of the very knee now solved compares nothing.
+        if self
+            .state
+            .reference
+            .as_ref()
+            .is_some_and(|r| r.label == label)
+        {
+            self.state.reference = None;
+        }
+        self.run_label = label;
         self.state.model = model.clone();
         self.state.live = None;
         self.live_requested = None;
@@ -283,7 +315,7 @@ impl ViewerApp {
         };
         *choice = Some(in_mechanics);
         self.return_after_solve(true);
-        self.start_worker();
+        self.start_worker(true);
     }
 
     /// Solve `protocol` on the knee in `scenario` (the user's removals from the mechanics
@@ -297,7 +329,7 @@ impl ViewerApp {
         self.scenario = scenario;
         self.computed = Some(StateSource::Solver(protocol));
         self.return_after_solve(same_protocol);
-        self.start_worker();
+        self.start_worker(same_protocol);
     }
 
     /// Once the re-solve is in, show the flexion shown now, or the step shown now when the
@@ -515,7 +547,7 @@ impl ViewerApp {
             .frame(frame(ui))
             .resizable(false)
             .exact_size(190.0)
-            .show(ui, |ui| plots(ui, &self.state, panel_frame.is_none()));
+            .show(ui, |ui| plots(ui, &mut self.state, panel_frame.is_none()));
         egui::CentralPanel::no_frame().show(ui, |ui| self.scene(ui));
         if let Some(view) = &mut self.view {
             let fill = ui.visuals().panel_fill;
@@ -1043,22 +1075,18 @@ fn series_color(i: usize) -> egui::Color32 {
 }
 
 /// The five dependent motions (two plots: degrees and millimetres) and the ligament forces
-/// against flexion, the current angle marked.
-fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
+/// against flexion, the current angle marked; the reference run's motions faded behind.
+fn plots(ui: &mut egui::Ui, state: &mut ViewerState, background: bool) {
     // A laxity test holds the flexion while its load ramps: against the step there.
     let by_step = state.holds_flexion();
-    let x: Vec<f64> = if by_step {
-        (0..state.trajectory.states.len())
-            .map(|i| i as f64)
-            .collect()
-    } else {
-        state
-            .trajectory
-            .states
-            .iter()
-            .map(State::flexion_deg)
-            .collect()
+    let x_of = |states: &[State]| -> Vec<f64> {
+        if by_step {
+            (0..states.len()).map(|i| i as f64).collect()
+        } else {
+            states.iter().map(State::flexion_deg).collect()
+        }
     };
+    let x = x_of(&state.trajectory.states);
     let (x_label, now) = if by_step {
         ("step", state.nearest_step().unwrap_or(0) as f64)
     } else {
@@ -1067,16 +1095,17 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
     let series = |values: Vec<f64>| -> Vec<[f64; 2]> {
         x.iter().zip(values).map(|(&x, y)| [x, y]).collect()
     };
-    let motion = |k: usize| -> Vec<[f64; 2]> {
-        series(
-            state
-                .trajectory
-                .states
-                .iter()
-                .map(|s| dependent_motions(s)[k])
-                .collect(),
-        )
+    let motion_of = |states: &[State], x: &[f64], k: usize| -> Vec<[f64; 2]> {
+        x.iter()
+            .zip(states)
+            .map(|(&x, s)| [x, dependent_motions(s)[k]])
+            .collect()
     };
+    let reference = state
+        .reference
+        .as_ref()
+        .map(|r| (r.label.clone(), x_of(&r.states), &r.states));
+    let mut show_reference = state.show_reference;
     let marker = VLine::new("current", now).color(egui::Color32::RED);
     let plot = |id: &'static str, y_label: &'static str| {
         Plot::new(id)
@@ -1096,20 +1125,45 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
         .into_iter()
         .enumerate()
         {
-            let lines: Vec<_> = motions
-                .map(|k| {
+            let motions: Vec<usize> = motions.collect();
+            let current: Vec<_> = motions
+                .iter()
+                .map(|&k| {
                     (
                         Motion::ALL[k].label().to_string(),
                         series_color(k),
-                        motion(k),
+                        motion_of(&state.trajectory.states, &x, k),
                     )
                 })
                 .collect();
             let ui = &mut columns[column];
-            legend_row(
-                ui,
-                lines.iter().map(|(name, color, _)| (name.as_str(), *color)),
-            );
+            ui.horizontal(|ui| {
+                legend_row(
+                    ui,
+                    current
+                        .iter()
+                        .map(|(name, color, _)| (name.as_str(), *color)),
+                );
+                // The comparison's switch, once, after the last motion's legend.
+                if let (Some((label, _, _)), 1) = (&reference, column) {
+                    ui.checkbox(
+                        &mut show_reference,
+                        egui::RichText::new(format!("faded: {label}")).small(),
+                    );
+                }
+            });
+            // The reference behind the current run, each motion in its colour faded.
+            let mut lines = Vec::new();
+            if let Some((label, rx, states)) = reference.as_ref().filter(|_| show_reference) {
+                lines.extend(motions.iter().zip(&current).map(|(&k, (name, color, _))| {
+                    (
+                        format!("{name} ({label})"),
+                        color.gamma_multiply(REFERENCE_FADE),
+                        motion_of(states, rx, k),
+                    )
+                }));
+            }
+            lines.extend(current);
             let size = ui.available_size_before_wrap();
             plot(id, unit).show(ui, |p| {
                 add_lines(p, [size.x, size.y], &lines);
@@ -1144,18 +1198,17 @@ fn plots(ui: &mut egui::Ui, state: &ViewerState, background: bool) {
             p.vline(marker.clone());
         });
     });
+    state.show_reference = show_reference;
 }
 
-/// A plot's legend as one row above it, so that it hides none of the lines: a swatch and a
-/// name per series.
+/// A plot's legend as a row above it (in a horizontal `ui`), so that it hides none of the
+/// lines: a swatch and a name per series.
 fn legend_row<'a>(ui: &mut egui::Ui, series: impl IntoIterator<Item = (&'a str, egui::Color32)>) {
-    ui.horizontal(|ui| {
-        for (name, color) in series {
-            let (swatch, _) = ui.allocate_exact_size(egui::vec2(12.0, 3.0), egui::Sense::hover());
-            ui.painter().rect_filled(swatch, 0.0, color);
-            ui.label(egui::RichText::new(name).small());
-        }
-    });
+    for (name, color) in series {
+        let (swatch, _) = ui.allocate_exact_size(egui::vec2(12.0, 3.0), egui::Sense::hover());
+        ui.painter().rect_filled(swatch, 0.0, color);
+        ui.label(egui::RichText::new(name).small());
+    }
 }
 
 /// Draw each named, coloured series of a plot `size_px` big with only the points that show

@@ -81,6 +81,15 @@ pub const DEFAULT_HEATMAP_MAX_MPA: f32 = 5.0;
 /// Flexion moved by one arrow key press.
 pub const ARROW_STEP_DEG: f64 = 1.0;
 
+/// A finished run kept to compare the current one with.
+#[derive(Debug, Clone)]
+pub struct ReferenceRun {
+    /// What was solved: the scenario, with the ligaments taken out of (−) or put back into
+    /// (+) the mechanics by hand (`intact −aACL`).
+    pub label: String,
+    pub states: Vec<State>,
+}
+
 /// Everything the viewer shows and the user can change.
 #[derive(Debug, Clone)]
 pub struct ViewerState {
@@ -118,6 +127,11 @@ pub struct ViewerState {
     pub live_solve_ms: Option<f64>,
     /// The camera preset last picked (the view of exported sequences).
     pub preset: View,
+    /// The run shown before the last re-solve of the same protocol (another scenario, a
+    /// ligament out of the mechanics), drawn faded in the motion plots to compare with.
+    pub reference: Option<ReferenceRun>,
+    /// Whether the motion plots draw [`ViewerState::reference`].
+    pub show_reference: bool,
     frames: ModelFrames,
     bounds: Bounds,
     lateral: [f32; 3],
@@ -167,6 +181,8 @@ impl ViewerState {
             live: None,
             live_solve_ms: None,
             preset: View::Anterior,
+            reference: None,
+            show_reference: true,
             frames: ModelFrames::of(&model)?,
             bounds,
             lateral: scene.lateral,
