@@ -719,9 +719,15 @@ fn a_re_solve_keeps_the_run_before_as_a_faded_reference() {
     harness.run();
     assert!(!harness.state().state.show_reference);
     let without = harness.render().unwrap();
-    let plots = egui::Rect::from_min_max(egui::pos2(255.0, 632.0), egui::pos2(1280.0, 800.0));
-    let changed = count_changed(&with, &without, plots);
-    assert!(changed > 100, "{changed} plot pixels changed");
+    let motions = egui::Rect::from_min_max(egui::pos2(255.0, 632.0), egui::pos2(930.0, 800.0));
+    let forces = egui::Rect::from_min_max(egui::pos2(940.0, 632.0), egui::pos2(1280.0, 800.0));
+    for (plots, rect) in [("motion", motions), ("force", forces)] {
+        let changed = count_changed(&with, &without, rect);
+        assert!(
+            changed > 100,
+            "{changed} pixels of the {plots} plots changed"
+        );
+    }
 
     // Back to intact: the ACL-deficient run is the reference; a ligament taken out by hand
     // is named in it.

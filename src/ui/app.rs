@@ -1075,7 +1075,7 @@ fn series_color(i: usize) -> egui::Color32 {
 }
 
 /// The five dependent motions (two plots: degrees and millimetres) and the ligament forces
-/// against flexion, the current angle marked; the reference run's motions faded behind.
+/// against flexion, the current angle marked; the reference run's faded behind.
 fn plots(ui: &mut egui::Ui, state: &mut ViewerState, background: bool) {
     // A laxity test holds the flexion while its load ramps: against the step there.
     let by_step = state.holds_flexion();
@@ -1092,14 +1092,14 @@ fn plots(ui: &mut egui::Ui, state: &mut ViewerState, background: bool) {
     } else {
         ("flexion (°)", state.flexion_deg)
     };
-    let series = |values: Vec<f64>| -> Vec<[f64; 2]> {
-        x.iter().zip(values).map(|(&x, y)| [x, y]).collect()
-    };
-    let motion_of = |states: &[State], x: &[f64], k: usize| -> Vec<[f64; 2]> {
-        x.iter()
-            .zip(states)
-            .map(|(&x, s)| [x, dependent_motions(s)[k]])
-            .collect()
+    // Plotted values of a run's states against its x.
+    fn series_of(states: &[State], x: &[f64], y: impl Fn(&State) -> f64) -> Vec<[f64; 2]> {
+        x.iter().zip(states).map(|(&x, s)| [x, y(s)]).collect()
+    }
+    let motion_of =
+        |states: &[State], x: &[f64], k: usize| series_of(states, x, |s| dependent_motions(s)[k]);
+    let force_of = |states: &[State], x: &[f64], i: usize| {
+        series_of(states, x, |s| s.ligaments.get(i).map_or(0.0, |l| l.force_n))
     };
     let reference = state
         .reference
@@ -1170,23 +1170,33 @@ fn plots(ui: &mut egui::Ui, state: &mut ViewerState, background: bool) {
                 p.vline(marker.clone());
             });
         }
-        // Fifteen series: each ligament's swatch in the panel gives its colour.
-        let lines: Vec<_> = state
+        // Fifteen series: each ligament's swatch in the panel gives its colour. The
+        // reference's forces faded behind, for the ligaments shown (the list's checkboxes
+        // thin them out).
+        let shown: Vec<(usize, &String)> = state
             .trajectory
             .ligaments
             .iter()
             .enumerate()
             .filter(|&(i, _)| state.ligament_visible[i])
-            .map(|(i, name)| {
-                let forces = state
-                    .trajectory
-                    .states
-                    .iter()
-                    .map(|s| s.ligaments.get(i).map_or(0.0, |l| l.force_n))
-                    .collect();
-                (format!("{name} (N)"), series_color(i), series(forces))
-            })
             .collect();
+        let mut lines = Vec::new();
+        if let Some((label, rx, states)) = reference.as_ref().filter(|_| show_reference) {
+            lines.extend(shown.iter().map(|&(i, name)| {
+                (
+                    format!("{name} (N, {label})"),
+                    series_color(i).gamma_multiply(REFERENCE_FADE),
+                    force_of(states, rx, i),
+                )
+            }));
+        }
+        lines.extend(shown.iter().map(|&(i, name)| {
+            (
+                format!("{name} (N)"),
+                series_color(i),
+                force_of(&state.trajectory.states, &x, i),
+            )
+        }));
         let ui = &mut columns[2];
         // A row as high as the legends beside it.
         ui.horizontal(|ui| {

@@ -128,9 +128,9 @@ pub struct ViewerState {
     /// The camera preset last picked (the view of exported sequences).
     pub preset: View,
     /// The run shown before the last re-solve of the same protocol (another scenario, a
-    /// ligament out of the mechanics), drawn faded in the motion plots to compare with.
+    /// ligament out of the mechanics), drawn faded in the plots to compare with.
     pub reference: Option<ReferenceRun>,
-    /// Whether the motion plots draw [`ViewerState::reference`].
+    /// Whether the plots draw [`ViewerState::reference`].
     pub show_reference: bool,
     frames: ModelFrames,
     bounds: Bounds,
