@@ -12,6 +12,8 @@
 //! - `scrubbing_simulation_1280x720`: scrubbing as above through the default simulation
 //!   (`kneesim simulate`: 4 cycles 0 → 112° → 0 at 1°, 897 states, as `kneesim view
 //!   --simulated OUT` shows it), whose plots hold 8 overlapping runs of every series.
+//! - `scrubbing_compared_1280x720`: the same simulation re-solved ACL-deficient, the intact
+//!   run drawn faded behind it in the plots (twice the plot lines).
 //! - `idle`: nothing changed; the 3D view is not redrawn (in a window eframe does not even
 //!   run such a frame: it repaints only on input or a worker's news).
 //! - `live_solve`: the worker's answer at a new angle between computed steps, from the request
@@ -25,7 +27,7 @@ use eframe::egui;
 use kneesim::protocol::PassiveFlexion;
 use kneesim::ui::headless::{HeadlessUi, Painting, render_state_painting};
 use kneesim::ui::live::{LiveRequest, LiveSolver, free_coordinates};
-use kneesim::ui::{StateSource, ViewerApp};
+use kneesim::ui::{Scenario, StateSource, ViewerApp};
 
 /// The 3D view's size.
 const VIEW_PX: [u32; 2] = [1280, 720];
@@ -114,6 +116,18 @@ fn frames(c: &mut Criterion) {
         ui.frame(&mut simulation, false).unwrap();
     }
     c.bench_function("viewer_frame_scrubbing_simulation_1280x720", |b| {
+        b.iter(|| scrub(&mut simulation, &mut ui))
+    });
+
+    // The same re-solved ACL-deficient: the intact run drawn faded behind.
+    let protocol = simulation.protocol().unwrap();
+    simulation.choose(protocol, Scenario::AclDeficient);
+    simulation.wait_for_states();
+    assert_eq!(
+        simulation.state.reference.as_ref().map(|r| r.states.len()),
+        Some(897)
+    );
+    c.bench_function("viewer_frame_scrubbing_compared_1280x720", |b| {
         b.iter(|| scrub(&mut simulation, &mut ui))
     });
 }
