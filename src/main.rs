@@ -133,6 +133,15 @@ struct ViewArgs {
     /// 0 → 112° → 0 solved on the model while the window is up).
     #[arg(long, value_name = "OUT")]
     simulated: Option<PathBuf>,
+    /// What to solve: passive-flexion (one cycle, the default), drawer, varus-valgus,
+    /// rotation or laxity, as `kneesim simulate --protocol` (a protocol file: simulate it
+    /// and show it with --simulated).
+    #[arg(long, value_parser = parse_protocol, conflicts_with = "simulated")]
+    protocol: Option<ProtocolArg>,
+    /// A scenario file (TOML, docs/protocols.md) solved after the intact knee, which then
+    /// stays faded behind it in the plots to compare with.
+    #[arg(long, value_name = "FILE", conflicts_with = "simulated")]
+    scenario: Option<PathBuf>,
     /// Render the whole viewer headless (no display needed) into this PNG and exit.
     #[arg(long, value_name = "FILE")]
     screenshot: Option<PathBuf>,
@@ -640,8 +649,23 @@ fn view(args: &ViewArgs) -> Result<()> {
         }),
         _ => None,
     };
+    use kneesim::ui::ProtocolChoice;
+    let protocol = match &args.protocol {
+        // The viewer's default: one cycle of passive flexion.
+        None | Some(ProtocolArg::PassiveFlexion) => None,
+        Some(ProtocolArg::Clinical(test)) => Some(ProtocolChoice::Clinical(*test)),
+        Some(ProtocolArg::File(file)) => {
+            return Err(Error::file(
+                file,
+                "the viewer solves the built-in protocols: run `kneesim simulate --protocol \
+                 FILE.toml -o OUT`, then `kneesim view --simulated OUT`",
+            ));
+        }
+    };
     let options = kneesim::ui::ViewOptions {
         simulated: args.simulated.clone(),
+        protocol,
+        scenario: args.scenario.clone(),
         screenshot: args.screenshot.clone(),
         screenshot_after,
         flexion_deg: args.flexion,

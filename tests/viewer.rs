@@ -421,6 +421,106 @@ fn headless_screenshot_command_writes_the_whole_ui() {
 }
 
 #[test]
+fn a_scenario_from_the_command_line_is_solved_after_the_intact_knee() {
+    use kneesim::ui::{Scenario, Start};
+    let drawer = ProtocolChoice::Clinical(ClinicalProtocol::Drawer);
+    let rs = render_state().unwrap();
+    let mut app = ViewerApp::new(knee(), StateSource::Solver(drawer), Some(&rs), || {})
+        .unwrap()
+        .started(Start {
+            flexion_deg: None,
+            then_scenario: Some(Scenario::AclDeficient),
+        });
+    app.wait_for_states();
+    assert_eq!(app.scenario, Scenario::AclDeficient);
+    let aacl = app.state.trajectory.ligament_index("aACL").unwrap();
+    assert!(!app.state.model.file.ligaments[aacl].enabled);
+    let reference = app
+        .state
+        .reference
+        .as_ref()
+        .expect("no intact run to compare with");
+    assert_eq!(reference.label, "intact");
+    assert_eq!(reference.states.len(), app.state.trajectory.states.len());
+    // The intact run had the aACL taut under the Lachman test's load; the shown one has none.
+    let peak = |states: &[kneesim::trajectory::State]| {
+        states
+            .iter()
+            .map(|s| s.ligaments[aacl].force_n)
+            .fold(0.0, f64::max)
+    };
+    assert!(peak(&reference.states) > 50.0);
+    assert_eq!(peak(&app.state.trajectory.states), 0.0);
+}
+
+#[test]
+fn view_protocol_and_scenario_options() {
+    let dir = tempfile::tempdir().unwrap();
+    let view = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_kneesim"))
+            .arg("view")
+            .args(args)
+            .current_dir(dir.path())
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .unwrap()
+    };
+    std::fs::write(
+        dir.path().join("acl.toml"),
+        "remove = [\"aACL\", \"pACL\"]\n",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("typo.toml"), "remove = [\"aACLL\"]\n").unwrap();
+    let out = view(&[
+        "--protocol",
+        "drawer",
+        "--scenario",
+        "acl.toml",
+        "--screenshot",
+        "a.png",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(png_size(&dir.path().join("a.png")), (1280, 800));
+    // Bad input: one line naming the file, exit 1, no picture.
+    for (args, file, problem) in [
+        (
+            &["--scenario", "typo.toml", "--screenshot", "b.png"][..],
+            "typo.toml",
+            "unknown ligament",
+        ),
+        (
+            &["--scenario", "missing.toml", "--screenshot", "b.png"][..],
+            "missing.toml",
+            "No such file",
+        ),
+        (
+            &["--protocol", "mine.toml", "--screenshot", "b.png"][..],
+            "mine.toml",
+            "--simulated",
+        ),
+    ] {
+        let out = view(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        let lines: Vec<&str> = stderr.lines().collect();
+        assert_eq!(lines.len(), 1, "{args:?}: {stderr}");
+        assert!(
+            lines[0].contains(file) && lines[0].contains(problem),
+            "{args:?}: {stderr}"
+        );
+        assert!(!dir.path().join("b.png").exists());
+    }
+    // A loaded simulation is fixed: no protocol or scenario beside it.
+    let out = view(&["--simulated", ".", "--scenario", "acl.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
 fn without_a_display_view_points_at_render() {
     let out = Command::new(env!("CARGO_BIN_EXE_kneesim"))
         .arg("view")

@@ -117,6 +117,8 @@ pub struct ViewerApp {
     mechanics_overrides: Vec<Option<bool>>,
     /// What the computed run shown solves ([`ReferenceRun::label`]).
     run_label: String,
+    /// A scenario to solve once the run under way is in ([`Start::then_scenario`]).
+    queued_scenario: Option<Scenario>,
     live: Option<LiveSolver>,
     /// The angle of the last live request, degrees.
     live_requested: Option<f64>,
@@ -133,6 +135,17 @@ pub struct ViewerApp {
     pub open_path: String,
     opening: Option<Task<KneeModel>>,
     wake: Arc<dyn Fn() + Send + Sync>,
+}
+
+/// What the command line asks of a new viewer beyond its states (`kneesim view --flexion
+/// --scenario`).
+#[derive(Debug, Clone, Default)]
+pub struct Start {
+    /// Flexion to show once the states are in, degrees.
+    pub flexion_deg: Option<f64>,
+    /// A scenario solved once the first run (the intact knee) is in, which then stays faded
+    /// behind it to compare with, as `kneesim simulate --scenario` runs the intact knee first.
+    pub then_scenario: Option<Scenario>,
 }
 
 impl ViewerApp {
@@ -169,6 +182,7 @@ impl ViewerApp {
             computed: None,
             mechanics_overrides: vec![None; model.file.ligaments.len()],
             run_label: String::new(),
+            queued_scenario: None,
             base_model: model,
             scenario: Scenario::Intact,
             scenario_files: Vec::new(),
@@ -193,6 +207,7 @@ impl ViewerApp {
         self.worker = None;
         self.computed = None;
         self.state.reference = None;
+        self.queued_scenario = None;
         self.state.trajectory.states.clear();
         self.state.step = None;
         self.state.live = None;
@@ -347,6 +362,31 @@ impl ViewerApp {
         }
     }
 
+    /// Apply the command line's [`Start`].
+    pub fn started(mut self, start: Start) -> ViewerApp {
+        if let Some(flexion) = start.flexion_deg {
+            self = self.with_flexion_deg(flexion);
+        }
+        if let Some(scenario) = start.then_scenario {
+            self.remember_scenario(&scenario);
+            match self.protocol() {
+                Some(_) if self.worker.is_some() => self.queued_scenario = Some(scenario),
+                Some(protocol) => self.choose(protocol, scenario),
+                None => self.state.error = Some("a loaded simulation is fixed".into()),
+            }
+        }
+        self
+    }
+
+    /// Offer a scenario file in the scenario menu (once per name).
+    fn remember_scenario(&mut self, scenario: &Scenario) {
+        if let Scenario::File(_) = scenario {
+            self.scenario_files
+                .retain(|f| f.label() != scenario.label());
+            self.scenario_files.push(scenario.clone());
+        }
+    }
+
     /// Show `flexion_deg` once every state has arrived (at once for a loaded trajectory).
     pub fn with_flexion_deg(mut self, flexion_deg: f64) -> ViewerApp {
         if self.worker.is_some() {
@@ -381,12 +421,18 @@ impl ViewerApp {
                     SourceEvent::Failed(e) => {
                         self.state.computing = false;
                         self.state.error = Some(e);
+                        self.queued_scenario = None;
                     }
                 }
             }
             if worker.is_finished() {
                 worker.join();
                 self.worker = None;
+                if let (Some(scenario), Some(protocol)) =
+                    (self.queued_scenario.take(), self.protocol())
+                {
+                    self.choose(protocol, scenario);
+                }
             }
         }
         if let Some(answer) = self.live.as_ref().and_then(LiveSolver::poll) {
@@ -735,8 +781,7 @@ impl ViewerApp {
                         .and_then(|s| s.apply(&self.base_model).map(|_| s));
                     match read {
                         Ok(s) => {
-                            self.scenario_files.retain(|f| f.label() != s.label());
-                            self.scenario_files.push(s.clone());
+                            self.remember_scenario(&s);
                             chosen = Some((current, s));
                         }
                         Err(e) => self.message = Some(format!("scenario: {e}")),

@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use image::RgbaImage;
 
-pub use app::{ExportKind, StateSource, ViewerApp};
+pub use app::{ExportKind, Start, StateSource, ViewerApp};
 pub use choice::{ProtocolChoice, Scenario};
 pub use state::{HeatmapQuantity, LIGAMENT_GROUPS, LigamentGroup, ViewerState};
 pub use window::ScreenshotAfter;
@@ -43,6 +43,11 @@ pub struct ViewOptions {
     pub screenshot: Option<PathBuf>,
     /// Open the window, save what is on screen after N frames, and exit.
     pub screenshot_after: Option<ScreenshotAfter>,
+    /// The protocol to solve (default: one cycle of passive flexion); not with `simulated`.
+    pub protocol: Option<ProtocolChoice>,
+    /// A scenario file solved after the intact knee, which stays faded behind it; not with
+    /// `simulated`.
+    pub scenario: Option<PathBuf>,
     /// Flexion to show (degrees), once the states are in.
     pub flexion_deg: Option<f64>,
     /// Size of the headless screenshot, pixels.
@@ -51,24 +56,30 @@ pub struct ViewOptions {
 
 /// `kneesim view`: the viewer of `model` in a window, or headless into a PNG.
 pub fn view(model: KneeModel, options: &ViewOptions) -> Result<()> {
-    let source = match &options.simulated {
-        Some(dir) => StateSource::Trajectory(simulated_trajectory(dir, &model)?),
-        None => StateSource::default(),
+    let source = match (&options.simulated, options.protocol) {
+        (Some(dir), _) => StateSource::Trajectory(simulated_trajectory(dir, &model)?),
+        (None, Some(protocol)) => StateSource::Solver(protocol),
+        (None, None) => StateSource::default(),
+    };
+    let then_scenario = match &options.scenario {
+        // Applied once here, so that a bad file fails before any window opens.
+        Some(path) => {
+            let scenario = Scenario::read(path)?;
+            scenario.apply(&model)?;
+            Some(scenario)
+        }
+        None => None,
+    };
+    let start = Start {
+        flexion_deg: options.flexion_deg,
+        then_scenario,
     };
     let model = Arc::new(model);
     let Some(file) = &options.screenshot else {
-        return window::run_window(
-            model,
-            source,
-            options.flexion_deg,
-            options.screenshot_after.clone(),
-        );
+        return window::run_window(model, source, start, options.screenshot_after.clone());
     };
     let render_state = headless::render_state()?;
-    let mut app = ViewerApp::new(model, source, Some(&render_state), || {})?;
-    if let Some(flexion) = options.flexion_deg {
-        app = app.with_flexion_deg(flexion);
-    }
+    let mut app = ViewerApp::new(model, source, Some(&render_state), || {})?.started(start);
     let [width, height] = options.size_px;
     let image = headless::screenshot(&mut app, &render_state, width, height)?;
     save_png(&image, file)?;

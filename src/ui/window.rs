@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use eframe::egui;
 
-use super::app::{StateSource, ViewerApp};
+use super::app::{Start, StateSource, ViewerApp};
 use super::headless::wgpu_setup;
 use crate::model::KneeModel;
 use crate::render::AdapterChoice;
@@ -83,7 +83,7 @@ pub(crate) fn save_color_image(image: &egui::ColorImage, file: &Path) -> Result<
 pub fn run_window(
     model: Arc<KneeModel>,
     source: StateSource,
-    flexion_deg: Option<f64>,
+    start: Start,
     screenshot: Option<ScreenshotAfter>,
 ) -> Result<()> {
     if !display_available() {
@@ -113,13 +113,10 @@ pub fn run_window(
         options,
         Box::new(move |cc| {
             let ctx = cc.egui_ctx.clone();
-            let mut app =
-                ViewerApp::new(model, source, cc.wgpu_render_state.as_ref(), move || {
-                    ctx.request_repaint()
-                })?;
-            if let Some(flexion) = flexion_deg {
-                app = app.with_flexion_deg(flexion);
-            }
+            let app = ViewerApp::new(model, source, cc.wgpu_render_state.as_ref(), move || {
+                ctx.request_repaint()
+            })?
+            .started(start);
             Ok(Box::new(WindowApp {
                 app,
                 screenshot,
