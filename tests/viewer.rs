@@ -24,7 +24,9 @@ use kneesim::render::{Camera, Colormap, Scene, View};
 use kneesim::solver::{KneeSystem, SolverOptions};
 use kneesim::trajectory::ModelFrames;
 use kneesim::trajectory::{ExternalLoad, Trajectory};
-use kneesim::ui::exports::{CSV_DIR, FRAMES_DIR, UI_PNG, VIEW_PNG};
+use kneesim::ui::exports::{
+    COMPARISON_DIR, CSV_DIR, FRAMES_DIR, REFERENCE_CSV_DIR, UI_PNG, VIEW_PNG,
+};
 use kneesim::ui::headless::render_state;
 use kneesim::ui::live::{free_coordinates, free_of};
 use kneesim::ui::source::{SourceEvent, Worker, state_at_flexion};
@@ -813,6 +815,40 @@ fn a_re_solve_keeps_the_run_before_as_a_faded_reference() {
     harness.state_mut().state.set_step(25);
     harness.run();
     harness.snapshot("viewer_acl_deficient_against_intact");
+    // The CSV export writes both runs and, for a laxity test, their comparison.
+    let (export, out) = export_csv(&mut harness);
+    let reference_dir = export.path().join(REFERENCE_CSV_DIR);
+    let written = Trajectory::read_dir(&reference_dir).unwrap();
+    assert_eq!(written.states.len(), intact.len());
+    for (w, s) in written.states.iter().zip(&intact) {
+        let d = (free_coordinates(w) - free_coordinates(s)).abs().max();
+        assert!(d < 1e-9, "{d}");
+    }
+    let scenario_of = |dir: &Path| {
+        let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+        let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+        json["protocol"]["scenario"].as_str().unwrap().to_string()
+    };
+    assert_eq!(scenario_of(&reference_dir), "intact");
+    assert_eq!(scenario_of(&out), "ACL-deficient");
+    let compare =
+        std::fs::read_to_string(export.path().join(COMPARISON_DIR).join("compare.csv")).unwrap();
+    let mut lines = compare.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.join(","), kneesim::analysis::compare::COMPARE_HEADER);
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let lachman = lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .find(|r| {
+            r[column("test")] == "drawer"
+                && r[column("flexion_deg")] == "30"
+                && r[column("direction")] == "anterior"
+                && r[column("run")] == "ACL-deficient"
+        })
+        .expect("no ACL-deficient Lachman row");
+    // The change from the intact knee, which compare.csv computes from the two laxities.
+    let change_mm: f64 = lachman[column("change_mm")].parse().unwrap();
+    assert!(change_mm > 5.0, "Lachman change {change_mm} mm");
     // Its lines are drawn: switching them off changes the plots below their legends.
     let with = harness.render().unwrap();
     harness.get_by_label("faded: intact").click();
@@ -856,12 +892,21 @@ fn a_re_solve_keeps_the_run_before_as_a_faded_reference() {
         harness.state().state.reference.as_ref().unwrap().label,
         "intact −aACL"
     );
-    // Another protocol has other steps: nothing to compare with.
+    // Another protocol has other steps: nothing to compare with, and an export into the
+    // same directory leaves no earlier comparison behind.
     harness.state_mut().choose(
         ProtocolChoice::Clinical(ClinicalProtocol::VarusValgus),
         Scenario::Intact,
     );
     assert!(harness.state().state.reference.is_none());
+    harness.state_mut().wait_for_states();
+    harness.state_mut().export_dir = export.path().display().to_string();
+    harness.get_by_label("CSV files").click();
+    let (_, message) = wait_for_task(&mut harness, "CSV files");
+    assert!(message.contains("written to"), "{message}");
+    assert!(out.join("laxity.csv").exists());
+    assert!(!reference_dir.exists());
+    assert!(!export.path().join(COMPARISON_DIR).exists());
 }
 
 #[test]

@@ -335,14 +335,21 @@ pub fn compare_dirs(dirs: &[PathBuf], out: &Path) -> Result<(String, Vec<PathBuf
         .collect::<Result<Vec<_>>>()?;
     let rows = compare_runs(&runs);
     let table = compare_table(&runs, &rows);
+    let names = write_comparison_dir(out, &runs)?;
+    Ok((table, names))
+}
+
+/// `compare.csv` and the figure of `runs` as the output directory `out` (whole or not at
+/// all). Returns the files written.
+pub fn write_comparison_dir(out: &Path, runs: &[LaxityRun]) -> Result<Vec<PathBuf>> {
     let mut names = Vec::new();
     write_directory_atomically(out, |tmp| {
         std::fs::write(tmp.join(OUTPUT_MARKER), "").map_err(|e| Error::io(tmp, e))?;
-        names = write_comparison_files(tmp, &runs)?
+        names = write_comparison_files(tmp, runs)?
             .iter()
             .filter_map(|p| p.file_name().map(|n| out.join(n)))
             .collect();
         Ok(())
     })?;
-    Ok((table, names))
+    Ok(names)
 }

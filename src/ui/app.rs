@@ -915,6 +915,11 @@ impl ViewerApp {
             Some(StateSource::PrescribedFlexion { .. }) => "prescribed flexion".into(),
             _ => "loaded simulation".into(),
         };
+        // What the states solved (a loaded simulation: the scenario menu's, intact).
+        let label = match &self.computed {
+            Some(_) => self.run_label.clone(),
+            None => self.scenario.label(),
+        };
         ExportInput {
             dir,
             model: self.state.model.clone(),
@@ -925,6 +930,8 @@ impl ViewerApp {
                 adapter: rs.adapter.get_info(),
             }),
             trajectory: self.state.trajectory.clone(),
+            label: label.clone(),
+            reference: self.state.reference.clone(),
             frame: self.state.frame_state(),
             camera: self.state.camera(),
             view_size_px,
@@ -934,7 +941,7 @@ impl ViewerApp {
                 "kneesim_version": env!("CARGO_PKG_VERSION"),
                 "model": self.state.model.file.name,
                 "exported_by": "kneesim view",
-                "protocol": { "name": protocol, "scenario": self.scenario.label() },
+                "protocol": { "name": protocol, "scenario": label },
             }),
         }
     }

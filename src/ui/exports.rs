@@ -1,7 +1,7 @@
 //! The viewer's export buttons, each a background [`Task`] writing into a directory the user
 //! typed: a PNG of the whole UI or of the 3D view, the PNG sequence and a movie
 //! ([`crate::export`]), the CSV files ([`Trajectory::write_dir`], with `laxity.csv` for laxity
-//! tests). Every file is written
+//! tests, and the faded comparison run's beside them). Every file is written
 //! atomically (a temporary sibling renamed into place), so a failure leaves nothing
 //! half-written.
 
@@ -12,10 +12,12 @@ use std::time::Duration;
 use eframe::egui;
 
 use super::task::Task;
+use crate::analysis::compare;
 use crate::export::content::HeatmapQuantity;
 use crate::export::frames::SequenceTarget;
 use crate::export::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
+use crate::output::OUTPUT_MARKER;
 use crate::protocol::{RunStatistics, Simulation, laxity};
 use crate::render::{Antialiasing, Camera, FrameState, GpuDevice, Renderer, Scene, View};
 use crate::trajectory::Trajectory;
@@ -31,6 +33,11 @@ pub const FRAMES_DIR: &str = "frames";
 pub const MOVIE_STEM: &str = "knee";
 /// Directory of the CSV files (a `kneesim simulate` output directory).
 pub const CSV_DIR: &str = "simulation";
+/// Directory of the comparison run's CSV files, beside [`CSV_DIR`].
+pub const REFERENCE_CSV_DIR: &str = "reference";
+/// Directory of `compare.csv` and the force–displacement overlay of a laxity test against
+/// its comparison run (`kneesim compare reference simulation`).
+pub const COMPARISON_DIR: &str = "comparison";
 /// Size of exported sequence frames, px (`kneesim render`'s default).
 pub const SEQUENCE_SIZE_PX: [u32; 2] = [1280, 720];
 /// Edges of the exported PNG of the 3D view: one still frame, so the best there is (the
@@ -58,6 +65,10 @@ pub struct ExportInput {
     pub scene: Arc<Scene>,
     pub gpu: Option<GpuDevice>,
     pub trajectory: Trajectory,
+    /// What `trajectory` solved ([`super::state::ReferenceRun::label`]).
+    pub label: String,
+    /// The run drawn faded behind it, to compare with.
+    pub reference: Option<super::state::ReferenceRun>,
     /// What the 3D view shows now, seen by `camera`, `view_size_px` large.
     pub frame: FrameState,
     pub camera: Camera,
@@ -176,25 +187,77 @@ pub fn sequence(
 
 /// The states as a simulation output directory `DIR/simulation` (kinematics.csv,
 /// frames.csv, ligaments.csv, contact.csv, loads.csv, summary.json, and for laxity tests
-/// laxity.csv, as `kneesim simulate` writes them).
+/// laxity.csv, as `kneesim simulate` writes them). With a comparison run, that run too in
+/// `DIR/reference`, and for a laxity test `DIR/comparison` (`compare.csv`, the change from
+/// the comparison run, and the overlay), as `kneesim compare` writes it.
 pub fn csv(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> Task<PathBuf> {
     Task::spawn("CSV files", wake, move |progress| {
         ensure_dir(&input.dir)?;
-        progress(0, 1);
-        let dir = input.dir.join(CSV_DIR);
         let trajectory = input.states()?;
-        let curves = laxity::analyse(trajectory);
-        if curves.is_empty() {
-            trajectory.write_dir(&dir, &input.summary)?;
-        } else {
-            let simulation = Simulation {
-                trajectory: trajectory.clone(),
-                statistics: RunStatistics::default(),
-                summary: input.summary.clone(),
-            };
-            laxity::write_with_laxity(&simulation, &curves, &dir)?;
+        let reference = input.reference.as_ref().map(|r| {
+            let states = r.states.clone();
+            let (side, ligaments) = (trajectory.side, trajectory.ligaments.clone());
+            (
+                r.label.as_str(),
+                Trajectory {
+                    side,
+                    ligaments,
+                    states,
+                },
+            )
+        });
+        let total = 1 + usize::from(reference.is_some());
+        progress(0, total);
+        let dir = input.dir.join(CSV_DIR);
+        let mut runs = vec![write_run(trajectory, &input.label, &input.summary, &dir)?];
+        progress(1, total);
+        let mut written = Vec::new();
+        if let Some((label, reference)) = &reference {
+            let dir = input.dir.join(REFERENCE_CSV_DIR);
+            runs.insert(0, write_run(reference, label, &input.summary, &dir)?);
+            written.push(REFERENCE_CSV_DIR);
+            if runs.iter().all(|run| !run.curves.is_empty()) {
+                compare::write_comparison_dir(&input.dir.join(COMPARISON_DIR), &runs)?;
+                written.push(COMPARISON_DIR);
+            }
+            progress(2, total);
         }
-        progress(1, 1);
+        // An earlier export's comparison is not this one's.
+        for name in [REFERENCE_CSV_DIR, COMPARISON_DIR] {
+            let stale = input.dir.join(name);
+            if !written.contains(&name) && stale.join(OUTPUT_MARKER).exists() {
+                std::fs::remove_dir_all(&stale).map_err(|e| Error::io(&stale, e))?;
+            }
+        }
         Ok(dir)
+    })
+}
+
+/// One run as a simulation output directory, its summary naming what it solved; returns its
+/// laxity tests (none for passive flexion).
+fn write_run(
+    trajectory: &Trajectory,
+    label: &str,
+    summary: &serde_json::Value,
+    dir: &Path,
+) -> Result<compare::LaxityRun> {
+    let mut summary = summary.clone();
+    if let Some(protocol) = summary.get_mut("protocol").and_then(|p| p.as_object_mut()) {
+        protocol.insert("scenario".into(), label.into());
+    }
+    let curves = laxity::analyse(trajectory);
+    if curves.is_empty() {
+        trajectory.write_dir(dir, &summary)?;
+    } else {
+        let simulation = Simulation {
+            trajectory: trajectory.clone(),
+            statistics: RunStatistics::default(),
+            summary,
+        };
+        laxity::write_with_laxity(&simulation, &curves, dir)?;
+    }
+    Ok(compare::LaxityRun {
+        label: label.to_string(),
+        curves,
     })
 }
