@@ -941,7 +941,8 @@ impl ViewerApp {
                 "kneesim_version": env!("CARGO_PKG_VERSION"),
                 "model": self.state.model.file.name,
                 "exported_by": "kneesim view",
-                "protocol": { "name": protocol, "scenario": label },
+                // `scenario` is added per run, the faded one's too.
+                "protocol": { "name": protocol },
             }),
         }
     }

@@ -192,13 +192,15 @@ pub fn sequence(
 /// the comparison run, and the overlay), as `kneesim compare` writes it.
 pub fn csv(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> Task<PathBuf> {
     Task::spawn("CSV files", wake, move |progress| {
+        let mut input = input;
         ensure_dir(&input.dir)?;
+        let reference_run = input.reference.take();
         let trajectory = input.states()?;
-        let reference = input.reference.as_ref().map(|r| {
-            let states = r.states.clone();
+        let reference = reference_run.map(|r| {
             let (side, ligaments) = (trajectory.side, trajectory.ligaments.clone());
+            let states = r.states;
             (
-                r.label.as_str(),
+                r.label,
                 Trajectory {
                     side,
                     ligaments,
