@@ -5,6 +5,7 @@ use crate::anatomy::atlas::{apply_attachment_overrides, place_attachments};
 use crate::anatomy::frames::lateral_sign;
 use crate::anatomy::landmarks::{LANDMARK_NAMES, ShaftEnd, detect_landmarks_given, shaft_axis};
 use crate::anatomy::side::detect_side;
+use crate::anatomy::wrapping::{MIN_INSIDE_MM, SWEEP_DEG, fit_wraps};
 use crate::imaging::surface::{IsoSurfaceParams, LabelExtent, label_extents, label_isosurface};
 use crate::imaging::{LabelVolume, nrrd};
 use crate::mesh::remesh::{
@@ -14,6 +15,8 @@ use crate::mesh::{TriMesh, topology};
 use crate::model::{
     FrameEntry, KneeModel, ModelFile, PointSource, SCHEMA_VERSION, Side, SourceInfo, StructureEntry,
 };
+use crate::solver::{KneeSystem, SolverOptions};
+use crate::state::{BodyPoses, ExternalLoad};
 use crate::structures::{LabelMapping, Structure};
 use crate::{Error, Result};
 use nalgebra::{Point3, Vector3};
@@ -633,6 +636,7 @@ fn finish_model(
         ligaments: Vec::new(),
         contact: Default::default(),
         gravity: None,
+        wraps: Vec::new(),
     };
     add_anatomy(&mut file, &meshes, options, &mut warnings)?;
     let report = ImportReport {
@@ -730,7 +734,69 @@ fn add_anatomy(
     })
     .collect();
     file.ligaments = ligaments;
+    let sweep = match straight_path_sweep(file, meshes) {
+        Ok(sweep) => sweep,
+        Err(e) => {
+            warnings.push(format!(
+                "attachments: ligament paths left straight (the passive flexion to fit wrap surfaces on failed: {e})"
+            ));
+            Vec::new()
+        }
+    };
+    let fits = fit_wraps(file, meshes, &sweep)?;
+    let left: Vec<String> = fits
+        .iter()
+        .filter(|f| f.wrapped_inside_mm >= MIN_INSIDE_MM)
+        .map(|f| {
+            format!(
+                "{} {:.0} mm of the {} at {:.0}°",
+                f.ligament,
+                f.wrapped_inside_mm,
+                match f.body {
+                    crate::model::Body::Femur => "femur",
+                    _ => "tibia",
+                },
+                f.at_flexion_deg
+            )
+        })
+        .collect();
+    if !left.is_empty() {
+        warnings.push(format!(
+            "attachments: paths still through bone after wrapping: {}",
+            left.join(", ")
+        ));
+    }
     Ok(())
+}
+
+/// The poses of a passive flexion of `file` with straight ligament paths at the angles
+/// wrap surfaces are fitted at ([`SWEEP_DEG`]), solved in 2° steps from the relaxed full
+/// extension (the solver's initial condition, paper §2.3.3).
+fn straight_path_sweep(
+    file: &ModelFile,
+    meshes: &BTreeMap<Structure, TriMesh>,
+) -> Result<Vec<(f64, BodyPoses)>> {
+    const STEP_DEG: f64 = 2.0;
+    let model = KneeModel::new(file.clone(), meshes.clone());
+    let mut system = KneeSystem::new(&model)?;
+    let options = SolverOptions::default();
+    let mut equilibrium = system.initialise(&options)?;
+    let mut poses = Vec::with_capacity(SWEEP_DEG.len());
+    let mut flexion_deg = 0.0;
+    for target in SWEEP_DEG {
+        while flexion_deg < target {
+            flexion_deg = (flexion_deg + STEP_DEG).min(target);
+            let start = equilibrium.evaluation.free;
+            equilibrium = system.solve(
+                flexion_deg.to_radians(),
+                &start,
+                &ExternalLoad::default(),
+                &options,
+            )?;
+        }
+        poses.push((target, equilibrium.evaluation.poses));
+    }
+    Ok(poses)
 }
 
 /// How far above the most distal femur point the condyles are taken, mm: the condylar

@@ -45,9 +45,9 @@ pub struct LigamentSample {
     /// (L − L0)/L0.
     pub strain: f64,
     pub force_n: f64,
-    /// How much of the straight path between the attachments passes through bone (femur,
-    /// tibia, fibula), mm: paths are not wrapped around bone yet, so a bundle with much of
-    /// its length inside bone has a length, strain and line of action that are wrong.
+    /// How much of the path (straight, or wrapped over its wrap surfaces) passes through
+    /// bone (femur, tibia, fibula), mm: a bundle with much of its length inside bone has a
+    /// length, strain and line of action that are wrong.
     pub inside_bone_mm: f64,
 }
 

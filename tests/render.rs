@@ -114,6 +114,7 @@ fn front_camera() -> Camera {
 
 fn line(from: [f32; 3], to: [f32; 3], force_n: f32, visible: bool) -> LigamentLine {
     LigamentLine {
+        ligament: 0,
         from,
         to,
         force_n,

@@ -586,14 +586,26 @@ fn a_rigidly_moved_model_gives_the_same_joint_coordinates() {
         }
     }
     // The embedded knee's sMCL runs through the medial condyle and the tibial metaphysis
-    // (it is not wrapped): most of its straight path at extension is inside bone.
+    // when straight: most of its path at extension is inside bone. Wrapped over the surfaces
+    // the import fitted, at most a tenth of it is, at every state.
     let smcl = a.trajectory.ligament_index("sMCL").unwrap();
-    let at_extension = &a.trajectory.states[0].ligaments[smcl];
+    let mut straight = model().clone();
+    straight.file.ligaments[smcl].wrap.clear();
+    let s = passive_flexion(&straight, &short(), &SolverOptions::default(), |_| {}).unwrap();
+    let at_extension = &s.trajectory.states[0].ligaments[smcl];
     assert!(
         at_extension.inside_bone_mm > 0.5 * at_extension.length_mm
             && at_extension.inside_bone_mm < at_extension.length_mm,
         "{at_extension:?}"
     );
+    for state in &a.trajectory.states {
+        let wrapped = &state.ligaments[smcl];
+        assert!(
+            wrapped.inside_bone_mm < 0.1 * wrapped.length_mm,
+            "step {}: {wrapped:?}",
+            state.step
+        );
+    }
 }
 
 #[test]

@@ -430,6 +430,7 @@ pub fn place_attachments(
             slack_length_mm: None,
             transition_strain: DEFAULT_TRANSITION_STRAIN,
             enabled: true,
+            wrap: Vec::new(),
         });
     }
     Ok((ligaments, warnings))

@@ -194,7 +194,7 @@ fn mesh_piece<'a>(
 }
 
 /// One polyline per ligament the state carries (the model's ligament `k` in state column
-/// `columns[k]`) through its attachments at `poses`, with its index, force and strain.
+/// `columns[k]`) along its path (wrapped over bone where the model wraps it) at `poses`, with its index, force and strain.
 fn ligament_piece<'a>(
     model: &KneeModel,
     columns: &[Option<usize>],
@@ -210,11 +210,8 @@ fn ligament_piece<'a>(
             continue;
         };
         let first = points.len() as u32;
-        for a in &ligament.path {
-            points.push(to_f32(
-                &(poses.of_body(a.body) * Point3::from(a.position_mm)),
-            ));
-        }
+        let polyline = crate::mechanics::wrap::posed_polyline(&model.file, ligament, poses);
+        points.extend(polyline.iter().map(to_f32));
         lines.push((first..points.len() as u32).collect());
         index.push(k as f32);
         force_n.push(sample.force_n as f32);

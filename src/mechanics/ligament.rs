@@ -195,7 +195,8 @@ pub fn ligament_state(path: &[Point3<f64>], params: &LigamentParameters) -> Resu
     Ok(state_at(path_length_mm(path), params))
 }
 
-fn state_at(length_mm: f64, params: &LigamentParameters) -> LigamentState {
+/// The state at a path length `length_mm` (straight or wrapped).
+pub fn state_at(length_mm: f64, params: &LigamentParameters) -> LigamentState {
     let (force_n, _, energy_nmm) = params.law().eval(length_mm);
     LigamentState {
         length_mm,

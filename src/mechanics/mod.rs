@@ -8,3 +8,4 @@
 
 pub mod contact;
 pub mod ligament;
+pub mod wrap;

@@ -170,6 +170,64 @@ pub struct Ligament {
     /// A disabled ligament is kept in the file but carries no force (e.g. a rupture).
     #[serde(default = "yes", skip_serializing_if = "is_true")]
     pub enabled: bool,
+    /// The wrap surfaces ([`WrapSurface`], by name) the path passes over, from the femur to
+    /// the tibia: those on the femur first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub wrap: Vec<String>,
+}
+
+/// A surface fixed to a bone that ligament paths wrap over instead of passing through the
+/// bone: an infinite circular cylinder (`src/mechanics/wrap.rs`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WrapSurface {
+    pub name: String,
+    pub body: Body,
+    /// A point on the axis, world mm in the model's (MRI) pose.
+    pub centre_mm: [f64; 3],
+    /// The axis direction, a unit vector in the same coordinates.
+    pub axis: [f64; 3],
+    pub radius_mm: f64,
+    #[serde(default = "automatic")]
+    pub source: PointSource,
+    /// How an automatic surface was placed (informative).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub method: Option<String>,
+}
+
+/// Radius of a wrap cylinder, mm: a 0.5 mm bony ridge to a 100 mm curve, wider than any
+/// knee bone's (the femoral condyles' radii are 15–40 mm, Iwaki et al. 2000).
+pub const WRAP_RADIUS_RANGE: PhysicalRange = PhysicalRange {
+    min: 0.5,
+    max: 100.0,
+    unit: "mm",
+};
+
+impl WrapSurface {
+    /// The surface as the mechanics use it, in model coordinates.
+    pub fn cylinder(&self) -> Result<crate::mechanics::wrap::Cylinder> {
+        crate::mechanics::wrap::Cylinder::new(
+            self.centre_mm.into(),
+            self.axis.into(),
+            self.radius_mm,
+        )
+    }
+
+    /// A finite centre, a unit axis and a radius in [`WRAP_RADIUS_RANGE`].
+    pub fn validate(&self) -> Result<()> {
+        if !self.centre_mm.iter().all(|v| v.is_finite()) {
+            crate::bail!("centre_mm has a non-finite coordinate");
+        }
+        let length = nalgebra::Vector3::from(self.axis).norm();
+        let off = (length - 1.0).abs();
+        if off.is_nan() || off > FRAME_AXIS_TOLERANCE {
+            crate::bail!(
+                "axis has length {}, not 1 (±{FRAME_AXIS_TOLERANCE})",
+                number(length)
+            );
+        }
+        WRAP_RADIUS_RANGE.check("radius_mm", self.radius_mm)
+    }
 }
 
 /// How a bundle's slack length L0 is set: from its length at full extension, or given.
@@ -472,6 +530,9 @@ pub struct ModelFile {
     /// Gravity on the shank; none unless given (the paper's model has none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gravity: Option<GravityParameters>,
+    /// Surfaces the ligament paths wrap over.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub wraps: Vec<WrapSurface>,
 }
 
 /// What the gravity direction is fixed to.
@@ -613,6 +674,21 @@ impl ModelFile {
         toml::to_string(self).expect("a ModelFile always serialises")
     }
 
+    /// The wrap surface named `name`.
+    pub fn wrap_surface(&self, name: &str) -> Option<&WrapSurface> {
+        self.wraps.iter().find(|w| w.name == name)
+    }
+
+    /// A ligament's wraps exist, once each, femoral ones first.
+    fn check_wraps_of(&self, ligament: &Ligament) -> Result<()> {
+        for (i, name) in ligament.wrap.iter().enumerate() {
+            if ligament.wrap[..i].contains(name) {
+                crate::bail!("wrap '{name}' is listed twice");
+            }
+        }
+        crate::mechanics::wrap::BundlePath::of(self, ligament).map(|_| ())
+    }
+
     /// What [`ModelFile::parse`] checks: schema version, required structures, landmark and
     /// frame names, unit right-handed frame axes, ligament names (unique, not empty), paths
     /// from the femur to the tibia or fibula, finite points, and every parameter in its
@@ -664,6 +740,18 @@ impl ModelFile {
                 .validate()
                 .map_err(|e| Error::invalid(format!("[frames.{name}]: {e}")))?;
         }
+        let mut wrap_names = std::collections::BTreeSet::new();
+        for (i, w) in self.wraps.iter().enumerate() {
+            let item = format!("[[wraps]] {} '{}'", i + 1, w.name);
+            if w.name.trim().is_empty() {
+                crate::bail!("[[wraps]] {}: the name is empty", i + 1);
+            }
+            if !wrap_names.insert(w.name.as_str()) {
+                crate::bail!("{item}: a second wrap surface of that name");
+            }
+            w.validate()
+                .map_err(|e| Error::invalid(format!("{item}: {e}")))?;
+        }
         let mut names = std::collections::BTreeSet::new();
         for (i, lig) in self.ligaments.iter().enumerate() {
             let n = i + 1;
@@ -675,6 +763,8 @@ impl ModelFile {
                 crate::bail!("{item}: a second ligament of that name");
             }
             lig.validate()
+                .map_err(|e| Error::invalid(format!("{item}: {e}")))?;
+            self.check_wraps_of(lig)
                 .map_err(|e| Error::invalid(format!("{item}: {e}")))?;
         }
         // The ranges first: they name the field (and imply what `validate` checks).
@@ -935,6 +1025,7 @@ mod tests {
                 slack_length_mm: None,
                 transition_strain: 0.06,
                 enabled: false,
+                wrap: vec!["medial tibial condyle".into()],
             }],
             contact: ContactParameters {
                 law: ContactLaw::ElasticFoundation,
@@ -945,6 +1036,15 @@ mod tests {
                 frame: GravityFrame::Femur,
                 ..GravityParameters::along([0.0, -1.0, 0.125])
             }),
+            wraps: vec![WrapSurface {
+                name: "medial tibial condyle".into(),
+                body: Body::Tibia,
+                centre_mm: [-20.0, 1.5, -30.25],
+                axis: [0.0, 0.6, 0.8],
+                radius_mm: 14.5,
+                source: PointSource::User,
+                method: Some("fitted".into()),
+            }],
         }
     }
 

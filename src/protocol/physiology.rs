@@ -121,7 +121,7 @@ pub fn passive_flexion_checks(trajectory: &Trajectory) -> Option<Vec<Check>> {
     ])
 }
 
-/// A bundle whose straight path passes through bone somewhere in a run.
+/// A bundle whose path passes through bone somewhere in a run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ThroughBone {
     pub ligament: String,
@@ -132,9 +132,10 @@ pub struct ThroughBone {
     pub flexion_deg: f64,
 }
 
-/// Paths are drawn straight from attachment to attachment (not yet wrapped around bone):
-/// the bundles that pass more than [`THROUGH_BONE_MM`] through bone at some state, worst
-/// first, so that their lengths, strains and lines of action are read with care.
+/// Paths are straight or wrapped over the surfaces the import fitted to the bones
+/// (`src/anatomy/wrapping.rs`), which do not clear every bone everywhere: the bundles that
+/// pass more than [`THROUGH_BONE_MM`] through bone at some state, worst first, so that their
+/// lengths, strains and lines of action are read with care.
 pub fn paths_through_bone(trajectory: &Trajectory) -> Vec<ThroughBone> {
     let mut out: Vec<ThroughBone> = Vec::new();
     for (k, name) in trajectory.ligaments.iter().enumerate() {
@@ -175,7 +176,7 @@ pub fn through_bone_line(paths: &[ThroughBone]) -> String {
         })
         .collect();
     format!(
-        "straight ligament paths through bone (not wrapped yet; inside_bone_mm in ligaments.csv): {}\n",
+        "ligament paths through bone (not cleared by their wrap surfaces; inside_bone_mm in ligaments.csv): {}\n",
         items.join(", ")
     )
 }

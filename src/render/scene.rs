@@ -7,7 +7,7 @@
 use nalgebra::{Isometry3, Matrix4, Point3};
 
 use crate::mesh::TriMesh;
-use crate::model::{Attachment, Body, KneeModel, Side};
+use crate::model::{Body, KneeModel, Side};
 use crate::state::BodyPoses;
 use crate::structures::Structure;
 
@@ -65,6 +65,9 @@ pub struct SceneMesh {
 /// One straight ligament segment in world mm, with its tension.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LigamentLine {
+    /// The model's ligament (index in `model.file.ligaments`) the segment belongs to: a
+    /// wrapped path is drawn as many segments.
+    pub ligament: usize,
     pub from: [f32; 3],
     pub to: [f32; 3],
     /// Tension in N; ≤ 0 is slack (drawn neutral grey).
@@ -279,8 +282,8 @@ impl FrameState {
     }
 
     /// The femur and tibia at `poses` (the patella, which has no joint of its own in the
-    /// tibiofemoral model, rides with the femur), each ligament drawn straight between its
-    /// attachments carried by their bodies, with tension `ligament_forces_n[i]` for the
+    /// tibiofemoral model, rides with the femur), each ligament drawn along its path (wrapped
+    /// over bone where the model wraps it) with its bodies, with tension `ligament_forces_n[i]` for the
     /// model's ligament `i` (slack where missing).
     pub fn posed(model: &KneeModel, poses: &BodyPoses, ligament_forces_n: &[f64]) -> FrameState {
         let ligaments = model
@@ -290,12 +293,18 @@ impl FrameState {
             .enumerate()
             .flat_map(|(i, ligament)| {
                 let force_n = ligament_forces_n.get(i).copied().unwrap_or(0.0) as f32;
-                ligament.path.windows(2).map(move |pair| LigamentLine {
-                    from: posed_attachment(poses, &pair[0]),
-                    to: posed_attachment(poses, &pair[1]),
-                    force_n,
-                    visible: true,
-                })
+                let points = crate::mechanics::wrap::posed_polyline(&model.file, ligament, poses);
+                let f32s = |p: &Point3<f64>| [p.x as f32, p.y as f32, p.z as f32];
+                points
+                    .windows(2)
+                    .map(|pair| LigamentLine {
+                        ligament: i,
+                        from: f32s(&pair[0]),
+                        to: f32s(&pair[1]),
+                        force_n,
+                        visible: true,
+                    })
+                    .collect::<Vec<_>>()
             })
             .collect();
         FrameState {
@@ -322,12 +331,6 @@ impl FrameState {
 pub fn isometry_to_transform(pose: &Isometry3<f64>) -> Transform {
     let m: Matrix4<f32> = pose.to_homogeneous().cast();
     m.into()
-}
-
-/// An attachment's world position (mm) with its body at `poses`.
-pub fn posed_attachment(poses: &BodyPoses, attachment: &Attachment) -> [f32; 3] {
-    let p = poses.of_body(attachment.body) * Point3::from(attachment.position_mm);
-    [p.x as f32, p.y as f32, p.z as f32]
 }
 
 /// The body a ligament attachment moves with, as a [`bodies`] index.

@@ -31,14 +31,13 @@ pub mod determinacy;
 use crate::anatomy::jcs::{self, ClinicalTranslations, JointCoordinates};
 use crate::mechanics::contact::{CartilageSurface, DepthRate, PatchContact, TibiofemoralContact};
 use crate::mechanics::ligament::{self, LigamentParameters, LigamentState};
+use crate::mechanics::wrap::BundlePath;
 use crate::model::{Body, GravityFrame, GravityParameters, KneeModel, Side, Slack};
 use crate::state::BodyPoses;
 use crate::state::{ContactSummary, ExternalLoad, LigamentSample, ModelFrames, PlateFields, State};
 use crate::structures::Structure;
 use crate::{Error, Result, bail};
-use nalgebra::{
-    Isometry3, Matrix5, Point3, SMatrix, Translation3, UnitQuaternion, Vector3, Vector5, Vector6,
-};
+use nalgebra::{Isometry3, Matrix5, Point3, SMatrix, Vector3, Vector5, Vector6};
 
 /// The five free coordinates: abduction (rad), external rotation (rad), S1, S2, S3 (mm).
 pub type Free = Vector5<f64>;
@@ -80,13 +79,12 @@ impl Default for SolverOptions {
     }
 }
 
-/// One ligament of the solver: a straight bundle from a femoral to a tibial (or fibular)
-/// attachment, in model coordinates (the MRI pose).
+/// One ligament of the solver: a bundle from a femoral to a tibial (or fibular) attachment,
+/// straight or wrapped over bone, in model coordinates (the MRI pose).
 #[derive(Debug, Clone)]
 pub struct SolverLigament {
     pub name: String,
-    pub femur_point_mm: Point3<f64>,
-    pub tibia_point_mm: Point3<f64>,
+    pub path: BundlePath,
     /// How L0 is set: from ε_ref at full extension, or given in mm (`model.toml`).
     pub slack: Slack,
     pub stiffness_n_per_strain: f64,
@@ -247,21 +245,15 @@ impl KneeSystem {
         let frames = ModelFrames::of(model)?;
         let mut ligaments = Vec::new();
         for l in &model.file.ligaments {
-            let [first, last] = &l.path[..] else {
-                bail!(
-                    "ligament '{}': the solver supports straight two-point paths, this one has {} points",
-                    l.name,
-                    l.path.len()
-                );
-            };
-            let (femoral, tibial) = match (first.body, last.body) {
-                (Body::Femur, Body::Tibia | Body::Fibula) => (first, last),
-                (Body::Tibia | Body::Fibula, Body::Femur) => (last, first),
-                _ => bail!(
-                    "ligament '{}': it must join the femur to the tibia or fibula",
-                    l.name
-                ),
-            };
+            let path = BundlePath::of(&model.file, l)
+                .map_err(|e| Error::invalid(format!("ligament '{}': {e}", l.name)))?
+                .ok_or_else(|| {
+                    Error::invalid(format!(
+                        "ligament '{}': the solver supports two-point paths (wrapped or straight), this one has {} points",
+                        l.name,
+                        l.path.len()
+                    ))
+                })?;
             let slack = l
                 .slack()
                 .map_err(|e| Error::invalid(format!("ligament '{}': {e}", l.name)))?;
@@ -273,10 +265,10 @@ impl KneeSystem {
                 l.transition_strain,
             ];
             if !values.iter().all(|v| v.is_finite())
-                || !femoral
-                    .position_mm
+                || !path
+                    .femur_point_mm
                     .iter()
-                    .chain(&tibial.position_mm)
+                    .chain(path.tibia_point_mm.iter())
                     .all(|v| v.is_finite())
             {
                 bail!(
@@ -286,8 +278,7 @@ impl KneeSystem {
             }
             ligaments.push(SolverLigament {
                 name: l.name.clone(),
-                femur_point_mm: Point3::from(femoral.position_mm),
-                tibia_point_mm: Point3::from(tibial.position_mm),
+                path,
                 slack,
                 stiffness_n_per_strain: l.stiffness_n_per_strain,
                 transition_strain: l.transition_strain,
@@ -352,14 +343,9 @@ impl KneeSystem {
     /// The femur's pose at `flexion` (rad): turned about its imaged X axis through its imaged
     /// origin by the flexion beyond the MRI posture (paper Figure 5b).
     pub fn femur_pose(&self, flexion: f64) -> Isometry3<f64> {
-        let f = &self.frames.femur;
         // Flexion turns the tibia about −X_F relative to the femur (jcs table); a femur hinged
         // to the ground turns about +X_F instead, which leaves the tibia where it hangs.
-        let turn = UnitQuaternion::from_axis_angle(
-            &nalgebra::Unit::new_normalize(f.axis_x()),
-            flexion - self.mri_flexion,
-        );
-        Translation3::from(f.origin.coords) * turn * Translation3::from(-f.origin.coords)
+        crate::anatomy::wrapping::femur_hinged(&self.frames.femur, flexion - self.mri_flexion)
     }
 
     /// Both bodies' poses at `flexion` and free coordinates `x`.
@@ -381,7 +367,7 @@ impl KneeSystem {
     fn set_slack_lengths(&mut self, flexion: f64, x: &Free) -> Result<()> {
         let poses = self.poses(flexion, x);
         for l in &mut self.ligaments {
-            let length = (poses.tibia * l.tibia_point_mm - poses.femur * l.femur_point_mm).norm();
+            let length = l.path.at(&poses).length_mm();
             let with_name = |e: Error| Error::invalid(format!("ligament '{}': {e}", l.name));
             let slack = match l.slack {
                 Slack::ReferenceStrain(e) => {
@@ -431,11 +417,10 @@ impl KneeSystem {
                 if !l.enabled {
                     return Ok(None);
                 }
-                let path = [
-                    poses.femur * l.femur_point_mm,
-                    poses.tibia * l.tibia_point_mm,
-                ];
-                ligament::ligament_state(&path, &params).map(Some)
+                Ok(Some(ligament::state_at(
+                    l.path.at(poses).length_mm(),
+                    &params,
+                )))
             })
             .collect()
     }
@@ -459,12 +444,17 @@ impl KneeSystem {
                 states.push(None);
                 continue;
             }
-            let a = poses.femur * l.femur_point_mm;
-            let b = poses.tibia * l.tibia_point_mm;
-            let s = ligament::straight_ligament(&a, &b, &params)?;
-            sum.point_force(&b, &s.force_on_last_n);
-            energy += s.state.energy_nmm;
-            states.push(Some(s.state));
+            // The tension pulls the tibia along the free segment from its last femur-fixed
+            // point (the envelope theorem: the wrap's tangent points do not move the length).
+            let path = l.path.at(&poses);
+            let (femoral, tibial) = l.path.crossing(&path);
+            let state = ligament::state_at(path.length_mm(), &params);
+            let pull = (femoral - tibial)
+                .try_normalize(0.0)
+                .unwrap_or_else(Vector3::zeros);
+            sum.point_force(&tibial, &(state.force_n * pull));
+            energy += state.energy_nmm;
+            states.push(Some(state));
         }
 
         // Both laws' forces and moments about c, as the contact reports them.
@@ -750,9 +740,7 @@ impl KneeSystem {
                     },
                     None => {
                         // A disabled bundle: its geometry, no force.
-                        let length = (e.poses.tibia * l.tibia_point_mm
-                            - e.poses.femur * l.femur_point_mm)
-                            .norm();
+                        let length = l.path.at(&e.poses).length_mm();
                         let slack = l.params.map(|p| p.slack_mm).unwrap_or(length);
                         LigamentSample {
                             length_mm: length,
@@ -790,23 +778,22 @@ impl KneeSystem {
         })
     }
 
-    /// The length of `l`'s straight path at `poses` that lies inside the bones, mm.
+    /// The length of `l`'s path at `poses` that lies inside the bones, mm.
     fn inside_bone_mm(&self, l: &SolverLigament, poses: &BodyPoses) -> f64 {
-        let (a, b) = (
-            poses.femur * l.femur_point_mm,
-            poses.tibia * l.tibia_point_mm,
-        );
+        let points = l.path.at(poses).points();
         self.bones
             .iter()
             .map(|(body, surface)| {
-                let pose = match body {
-                    Body::Femur => &poses.femur,
-                    Body::Tibia | Body::Fibula => &poses.tibia,
-                };
-                surface.segment_inside_mm(
-                    &pose.inverse_transform_point(&a),
-                    &pose.inverse_transform_point(&b),
-                )
+                let pose = poses.of_body(*body);
+                points
+                    .windows(2)
+                    .map(|w| {
+                        surface.segment_inside_mm(
+                            &pose.inverse_transform_point(&w[0]),
+                            &pose.inverse_transform_point(&w[1]),
+                        )
+                    })
+                    .sum::<f64>()
             })
             .sum()
     }

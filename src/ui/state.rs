@@ -480,18 +480,14 @@ impl ViewerState {
         }))
     }
 
-    /// Hide the line segments of hidden ligaments (the renderer draws one line per path
-    /// segment, in model order).
+    /// Hide the line segments of hidden ligaments.
     fn hide_ligaments(&self, frame: &mut FrameState) {
-        let segments = self
-            .model
-            .file
-            .ligaments
-            .iter()
-            .zip(&self.ligament_visible)
-            .flat_map(|(l, &visible)| std::iter::repeat_n(visible, l.path.len().saturating_sub(1)));
-        for (line, visible) in frame.ligaments.iter_mut().zip(segments) {
-            line.visible = visible;
+        for line in &mut frame.ligaments {
+            line.visible = self
+                .ligament_visible
+                .get(line.ligament)
+                .copied()
+                .unwrap_or(true);
         }
     }
 }

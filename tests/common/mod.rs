@@ -65,6 +65,13 @@ pub fn transform_model(
     for lm in m.file.landmarks.values_mut() {
         lm.position_mm = p3(&lm.position_mm);
     }
+    for w in &mut m.file.wraps {
+        // The map's scale (1 for a rigid motion or a mirror, 1e-3 for metres).
+        let centre = Point3::from(w.centre_mm);
+        w.radius_mm *= (point(&(centre + Vector3::from(w.axis))) - point(&centre)).norm();
+        w.axis = vector(&Vector3::from(w.axis)).normalize().into();
+        w.centre_mm = p3(&w.centre_mm);
+    }
     for f in m.file.frames.values_mut() {
         let x = v3(&f.x_axis);
         *f = FrameEntry {

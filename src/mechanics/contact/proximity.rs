@@ -219,6 +219,15 @@ impl CartilageSurface {
     /// on the surface, which attachments do). Used for straight ligament paths that pass
     /// through bone (issue 15, wrapping).
     pub fn segment_inside_mm(&self, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+        self.segment_inside_pieces(a, b)
+            .iter()
+            .map(|(from, to)| to - from)
+            .sum()
+    }
+
+    /// The pieces of the segment `a`→`b` inside the closed surface, as distances from `a`
+    /// (mm), in order: see [`CartilageSurface::segment_inside_mm`].
+    pub fn segment_inside_pieces(&self, a: &Point3<f64>, b: &Point3<f64>) -> Vec<(f64, f64)> {
         /// Steps past each crossing, mm: far above the hierarchy's single-precision
         /// rounding (~1e-5 mm at centred coordinates), far below a mesh edge.
         const STEP_PAST_MM: f64 = 1e-4;
@@ -227,12 +236,12 @@ impl CartilageSurface {
         let d = b - a;
         let length = d.norm();
         if !length.is_finite() || length <= 0.0 {
-            return 0.0;
+            return Vec::new();
         }
         // A segment that misses the mesh's bounds is outside it: no rays.
         let (lo, hi) = (a.coords.inf(&b.coords), a.coords.sup(&b.coords));
         if (0..3).any(|k| hi[k] < self.lo[k] || lo[k] > self.hi[k]) {
-            return 0.0;
+            return Vec::new();
         }
         let dir = d / length;
         let hit = |from: &Point3<f64>, along: &Vector3<f64>, max_mm: f64| {
@@ -269,8 +278,8 @@ impl CartilageSurface {
         cuts.push(length);
         cuts.windows(2)
             .filter(|w| w[1] - w[0] > STEP_PAST_MM && inside(&(a + dir * (0.5 * (w[0] + w[1])))))
-            .map(|w| w[1] - w[0])
-            .sum()
+            .map(|w| (w[0], w[1]))
+            .collect()
     }
 }
 
