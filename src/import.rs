@@ -5,7 +5,7 @@ use crate::anatomy::atlas::{apply_attachment_overrides, place_attachments};
 use crate::anatomy::frames::lateral_sign;
 use crate::anatomy::landmarks::{LANDMARK_NAMES, ShaftEnd, detect_landmarks_given, shaft_axis};
 use crate::anatomy::side::detect_side;
-use crate::anatomy::wrapping::{MIN_INSIDE_MM, SWEEP_DEG, fit_wraps};
+use crate::anatomy::wrapping::{SWEEP_DEG, fit_wraps};
 use crate::imaging::surface::{IsoSurfaceParams, LabelExtent, label_extents, label_isosurface};
 use crate::imaging::{LabelVolume, nrrd};
 use crate::mesh::remesh::{
@@ -743,29 +743,8 @@ fn add_anatomy(
             Vec::new()
         }
     };
-    let fits = fit_wraps(file, meshes, &sweep)?;
-    let left: Vec<String> = fits
-        .iter()
-        .filter(|f| f.wrapped_inside_mm >= MIN_INSIDE_MM)
-        .map(|f| {
-            format!(
-                "{} {:.0} mm of the {} at {:.0}°",
-                f.ligament,
-                f.wrapped_inside_mm,
-                match f.body {
-                    crate::model::Body::Femur => "femur",
-                    _ => "tibia",
-                },
-                f.at_flexion_deg
-            )
-        })
-        .collect();
-    if !left.is_empty() {
-        warnings.push(format!(
-            "attachments: paths still through bone after wrapping: {}",
-            left.join(", ")
-        ));
-    }
+    // What is left through bone is reported by every run (`paths_through_bone`).
+    fit_wraps(file, meshes, &sweep)?;
     Ok(())
 }
 

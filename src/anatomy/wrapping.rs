@@ -18,8 +18,8 @@
 //!    outline;
 //! 4. the radius is reduced where needed to keep both ends of the path outside it.
 //!
-//! A fit is kept only when it takes most of the path out of the bone over the sweep; what
-//! is left is reported. This is what JAM's knee models do by hand (Lenhart et al. 2015: the
+//! A fit is kept when it takes half or more of the path's worst crossing out of the bone
+//! over the sweep; what is left is reported by every run. This is what JAM's knee models do by hand (Lenhart et al. 2015: the
 //! MCL over an ellipsoid on the proximal tibia, the posterior capsule over a cylinder on the
 //! femoral condyles), placed here from the bone surfaces of the scan itself.
 
@@ -52,14 +52,17 @@ const SLAB_MM: f64 = 3.0;
 /// Margin along the path beyond the inside pieces for the outline, mm.
 const MARGIN_MM: f64 = 6.0;
 
-/// Radii a fit may have, mm: a bony ridge to the flattest curve a knee bone has (the
-/// femoral condyles' sagittal radii are ~15–40 mm, Iwaki et al. 2000).
+/// Radii a fit may have, mm: a bony ridge to a long shallow bump (the sMCL's over the
+/// medial tibial flare fits at ~100 mm on the embedded knee; the femoral condyles' sagittal
+/// radii are ~15–40 mm, Iwaki et al. 2000). Within `model::WRAP_RADIUS_RANGE`.
 const RADIUS_MM: (f64, f64) = (3.0, 150.0);
 
 /// An end of the path stays this far outside the fitted cylinder, mm.
 const END_CLEARANCE_MM: f64 = 0.5;
 
-/// A fit is kept when it removes at least this share of the path's worst crossing.
+/// A fit is kept when it removes at least this share of the path's worst crossing (chosen:
+/// with 0.1 instead, the 2.8 mm slices' passive flexion moved 4.3° and 3.7 mm from the full
+/// scan's, against 4.1° and 2.4 mm).
 const KEEP_SHARE: f64 = 0.5;
 
 /// What the fitting found for one bundle on one bone.
@@ -271,7 +274,9 @@ fn fit_cylinders(
             (t >= lo && t <= hi && w.norm() < SIDE_RADIUS_MM).then_some((t, w))
         })
         .collect();
-    // 1. The side the path escapes to: the least support of the nearby bone.
+    // 1. The side the path escapes to: the least support of the nearby bone, sampled every
+    // 5° and refined by golden-section search within the best sample's neighbours, so that
+    // it does not depend on where the sampling starts (the scan's orientation).
     let e1 = u
         .cross(&if u.x.abs() < 0.9 {
             Vector3::x()
@@ -280,16 +285,17 @@ fn fit_cylinders(
         })
         .normalize();
     let e2 = u.cross(&e1);
-    let escape = (0..72)
-        .map(|k| {
-            let angle = (k as f64 * 5.0).to_radians();
-            let n = angle.cos() * e1 + angle.sin() * e2;
-            let support = near.iter().map(|(_, w)| w.dot(&n)).fold(f64::MIN, f64::max);
-            (support, n)
-        })
-        .min_by(|x, y| x.0.total_cmp(&y.0))
-        .expect("72 directions")
-        .1;
+    let direction = |angle: f64| angle.cos() * e1 + angle.sin() * e2;
+    let support = |angle: f64| {
+        let n = direction(angle);
+        near.iter().map(|(_, w)| w.dot(&n)).fold(f64::MIN, f64::max)
+    };
+    let step = 5f64.to_radians();
+    let coarse = (0..72)
+        .map(|k| k as f64 * step)
+        .min_by(|x, y| support(*x).total_cmp(&support(*y)))
+        .expect("72 directions");
+    let escape = direction(golden_minimum(&support, coarse - step, coarse + step));
     // 2. The axis, across the plane of the path and the escape.
     let axis = u.cross(&escape);
     // 3. The outline above the line in the slab: the highest point per 1 mm along the path.
@@ -335,6 +341,28 @@ fn fit_cylinders(
         }
     }
     circles
+}
+
+/// The minimum of `f` on [lo, hi] by golden-section search (Kiefer 1953), to 1e-9 of the
+/// interval.
+fn golden_minimum(f: &dyn Fn(f64) -> f64, mut lo: f64, mut hi: f64) -> f64 {
+    let ratio = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut x1, mut x2) = (hi - ratio * (hi - lo), lo + ratio * (hi - lo));
+    let (mut f1, mut f2) = (f(x1), f(x2));
+    while hi - lo > 1e-9 {
+        if f1 <= f2 {
+            hi = x2;
+            (x2, f2) = (x1, f1);
+            x1 = hi - ratio * (hi - lo);
+            f1 = f(x1);
+        } else {
+            lo = x1;
+            (x1, f1) = (x2, f2);
+            x2 = lo + ratio * (hi - lo);
+            f2 = f(x2);
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 /// The corners of the upper convex hull of `outline` (points (t, s) above the path, in
@@ -397,6 +425,18 @@ mod tests {
             .map(|t| (t as f64, (25.0 - (t as f64 - 5.0).powi(2)).sqrt()))
             .collect();
         assert_eq!(upper_hull(&dome, 10.0), dome);
+    }
+
+    #[test]
+    fn golden_section_finds_the_minimum_of_a_max_of_lines() {
+        // The support of two points at ±40° of a unit circle, least at 180°.
+        let f = |a: f64| {
+            (a - 40f64.to_radians())
+                .cos()
+                .max((a + 40f64.to_radians()).cos())
+        };
+        let m = golden_minimum(&f, 3.0, 3.3);
+        assert!((m - std::f64::consts::PI).abs() < 1e-8, "{m}");
     }
 
     #[test]

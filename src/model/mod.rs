@@ -195,11 +195,12 @@ pub struct WrapSurface {
     pub method: Option<String>,
 }
 
-/// Radius of a wrap cylinder, mm: a 0.5 mm bony ridge to a 100 mm curve, wider than any
-/// knee bone's (the femoral condyles' radii are 15–40 mm, Iwaki et al. 2000).
+/// Radius of a wrap cylinder, mm: a 0.5 mm bony ridge to a 200 mm curve, flatter than the
+/// flattest the import fits (150 mm, over a long shallow bump such as the sMCL's) and than
+/// any knee bone's (the femoral condyles' radii are 15–40 mm, Iwaki et al. 2000).
 pub const WRAP_RADIUS_RANGE: PhysicalRange = PhysicalRange {
     min: 0.5,
-    max: 100.0,
+    max: 200.0,
     unit: "mm",
 };
 
