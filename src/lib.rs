@@ -18,6 +18,7 @@ pub mod import;
 pub mod mechanics;
 pub mod mesh;
 pub mod model;
+pub mod osim;
 pub mod output;
 pub mod protocol;
 #[cfg(feature = "gui")]

@@ -162,6 +162,9 @@ enum Command {
     /// .vtp per structure and state (the tibial plates with penetration and pressure) and one
     /// of the ligaments (force and strain per line).
     Vtp(kneesim::export::vtp::VtpArgs),
+    /// Write an OpenSim 4 model of the knee (DIR/model.osim, DIR/Geometry/) and, with
+    /// --simulated, the run as DIR/kinematics.mot and DIR/ligament_forces.sto.
+    Osim(kneesim::osim::OsimArgs),
 }
 
 #[derive(clap::Args)]
@@ -382,6 +385,7 @@ fn main() -> ExitCode {
         #[cfg(feature = "gui")]
         Some(Command::Render(args)) => render(&args),
         Some(Command::Vtp(args)) => vtp(&args),
+        Some(Command::Osim(args)) => osim(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -886,6 +890,24 @@ fn vtp(args: &kneesim::export::vtp::VtpArgs) -> Result<()> {
             .dir
             .join(kneesim::export::vtp::COLLECTION_FILE)
             .display()
+    );
+    Ok(())
+}
+
+fn osim(args: &kneesim::osim::OsimArgs) -> Result<()> {
+    let report = kneesim::osim::run(args, load_model)?;
+    for w in &report.warnings {
+        warn(format_args!("{w}"));
+    }
+    outln!(
+        "OpenSim model with {} ligaments{} written to {}",
+        report.ligaments,
+        if report.steps > 0 {
+            format!(" and {} steps of motion", report.steps)
+        } else {
+            String::new()
+        },
+        report.dir.display()
     );
     Ok(())
 }
