@@ -40,6 +40,9 @@ def rows(name):
 
 lengths_mm = {(int(r["step"]), r["ligament"]): float(r["length_mm"]) for r in rows("ligaments.csv")}
 frames = {int(r["step"]): r for r in rows("frames.csv")}
+contact_n = {}
+for r in rows("contact.csv"):
+    contact_n[int(r["step"])] = contact_n.get(int(r["step"]), 0.0) + float(r["force_n"])
 
 
 def frame_of(row, bone):
@@ -62,7 +65,8 @@ femur_jcs, tibia_jcs = joint.getParentFrame(), joint.getChildFrame()
 free = [c for c in labels if c != "knee_flexion"]
 solver = osim.InverseDynamicsSolver(model)
 
-worst = {"length_mm": 0.0, "origin_mm": 0.0, "axis": 0.0, "moment_nm": 0.0, "force_n": 0.0}
+worst = {"length_mm": 0.0, "origin_mm": 0.0, "axis": 0.0, "moment_nm": 0.0, "force_n": 0.0,
+         "steps": []}
 rows_checked = 0
 for i in range(motion.getNumRows()):
     step = int(round(motion.getIndependentColumn()[i]))
@@ -92,13 +96,20 @@ for i in range(motion.getNumRows()):
     worst["axis"] = max(worst["axis"], float(np.abs(r - expected_r).max()))
 
     tau = solver.solve(state, osim.Vector(state.getNU(), 0.0))
+    step_force_n, step_moment_nm = 0.0, 0.0
     for name in free:
         c = coordinates.get(name)
         # The knee's coordinates are the model's only mobilities, in the joint's order.
         index = [coordinates.get(k).getName() for k in range(coordinates.getSize())].index(name)
         g = abs(tau.get(index))
-        key = "moment_nm" if c.getMotionType() == osim.Coordinate.Rotational else "force_n"
-        worst[key] = max(worst[key], g)
+        if c.getMotionType() == osim.Coordinate.Rotational:
+            step_moment_nm = max(step_moment_nm, g)
+        else:
+            step_force_n = max(step_force_n, g)
+    worst["moment_nm"] = max(worst["moment_nm"], step_moment_nm)
+    worst["force_n"] = max(worst["force_n"], step_force_n)
+    # Per step: the largest generalised force and moment, and kneesim's total contact force.
+    worst["steps"].append([step, step_force_n, step_moment_nm, contact_n.get(step, 0.0)])
     rows_checked += 1
 
 worst["rows"] = rows_checked
