@@ -108,7 +108,8 @@ enum Command {
     /// Compare simulated kinematics with a measured reference by per-motion regression
     /// (paper §2.3.6, Eq. 5): slope, intercept, RMSE, R², adjusted R², p-value.
     Validate {
-        /// Reference kinematics CSV (`flexion_deg` and any of the five dependent motions).
+        /// Reference kinematics: CSV (`flexion_deg` and any of the five dependent motions), or
+        /// an OpenSim .mot/.sto with `kneesim osim`'s knee angles (docs/opensim.md).
         #[arg(long)]
         reference: PathBuf,
         /// Simulated `kinematics.csv`.

@@ -162,6 +162,32 @@ fn the_export_has_the_solvers_slack_lengths_and_refuses_another_model() {
     let sto = std::fs::read_to_string(d.join("osim/ligament_forces.sto")).unwrap();
     assert!(sto.contains("nColumns=16"), "{sto}");
 
+    // The .mot is a validation reference: its angles are kinematics.csv's, so the
+    // regression of abduction is the identity (RMSE 0); its translations are not read.
+    let out = run_ok(
+        &[
+            "validate",
+            "--reference",
+            "osim/kinematics.mot",
+            "--simulated",
+            "sim/kinematics.csv",
+            "-o",
+            "val",
+        ],
+        d,
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("val/validation.json")).unwrap())
+            .unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    let motions: Vec<&str> = rows.iter().map(|r| r["motion"].as_str().unwrap()).collect();
+    assert_eq!(motions, ["abduction_deg", "external_rotation_deg"], "{out}");
+    for r in rows {
+        assert_eq!(r["n"], 7);
+        assert!(r["rmse_direct"].as_f64().unwrap() < 1e-9, "{r}");
+        assert!((r["slope"].as_f64().unwrap() - 1.0).abs() < 1e-9, "{r}");
+    }
+
     // Another model than the run's: one line naming summary.json, nothing written.
     let toml = d.join("model/model.toml");
     let text = std::fs::read_to_string(&toml).unwrap();

@@ -10,6 +10,7 @@
 //! alias changes a sign or a unit. Every value must parse and be finite: an empty field, a
 //! `NaN` or an `inf` is an error naming the line and the column.
 
+use crate::osim::storage::StorageTable;
 use crate::state::Phase;
 use crate::table::CsvTable;
 use crate::{Error, Result, bail};
@@ -133,10 +134,106 @@ impl KinematicsTable {
         self.converged.as_ref().is_none_or(|c| c[i])
     }
 
-    /// Read and parse `path`; errors name the file.
+    /// Read and parse `path`: an OpenSim `.mot` or `.sto` ([`KinematicsTable::from_storage`])
+    /// by its extension, else a CSV table; errors name the file.
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Self::parse(&text).map_err(|e| e.in_file(path))
+        let storage = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("mot") || e.eq_ignore_ascii_case("sto"));
+        if storage {
+            StorageTable::parse(&text)
+                .and_then(|t| Self::from_storage(&t))
+                .map_err(|e| e.in_file(path))
+        } else {
+            Self::parse(&text).map_err(|e| e.in_file(path))
+        }
+    }
+
+    /// The kinematics of an OpenSim motion (`.mot`) or storage (`.sto`) table. Columns are
+    /// matched by name, a full coordinate path (`/jointset/knee/knee_flexion/value`) by its
+    /// coordinate: the names [`KinematicsTable::parse`] knows, in their own units, and the
+    /// angles of `kneesim osim`'s knee (`knee_flexion`, `knee_abduction`,
+    /// `knee_external_rotation`, the same angles as kneesim's), in degrees or, with
+    /// `inDegrees=no`, radians. Its translations (`knee_tx`, …) are H in the femoral frame, not
+    /// kneesim's translations, and are not read; nor is any other column.
+    pub fn from_storage(table: &StorageTable) -> Result<Self> {
+        let coordinate = |label: &str| -> String {
+            let label = label.strip_suffix("/value").unwrap_or(label);
+            label.rsplit('/').next().unwrap_or(label).to_string()
+        };
+        let columns: Vec<Option<(Column, bool)>> = table
+            .columns
+            .iter()
+            .map(|label| {
+                let name = coordinate(label);
+                match name.as_str() {
+                    "knee_flexion" => Some((Column::Flexion, true)),
+                    "knee_abduction" => Some((Column::Motion(Motion::Abduction), true)),
+                    "knee_external_rotation" => {
+                        Some((Column::Motion(Motion::ExternalRotation), true))
+                    }
+                    _ => match Column::from_name(&name) {
+                        Some(c @ (Column::Flexion | Column::Motion(_))) => Some((c, false)),
+                        _ => None,
+                    },
+                }
+            })
+            .collect();
+        let mut seen = Vec::new();
+        for (label, c) in table.columns.iter().zip(&columns) {
+            if let Some((c, _)) = c {
+                if seen.contains(c) {
+                    bail!("column '{label}' repeats an earlier column (names or aliases)");
+                }
+                seen.push(*c);
+            }
+        }
+        let Some(flexion_at) = columns
+            .iter()
+            .position(|c| matches!(c, Some((Column::Flexion, _))))
+        else {
+            bail!("no knee_flexion or {FLEXION_COLUMN} column");
+        };
+        let mut out = KinematicsTable {
+            lines: Vec::new(),
+            flexion: Vec::new(),
+            motions: Motion::ALL.map(|m| seen.contains(&Column::Motion(m)).then(Vec::new)),
+            cycle: None,
+            phase: None,
+            converged: None,
+        };
+        for (row, (_, values)) in table.rows.iter().enumerate() {
+            let line = table.row_lines.get(row).copied().unwrap_or(row + 1);
+            let value = |at: usize, angle: bool| -> Result<f64> {
+                let v = values[at];
+                if !v.is_finite() {
+                    bail!(
+                        "line {line}, column '{}': {v} is not a finite number",
+                        table.columns[at]
+                    );
+                }
+                Ok(if angle && !table.in_degrees {
+                    v.to_degrees()
+                } else {
+                    v
+                })
+            };
+            out.lines.push(line);
+            let flexion_is_angle = matches!(columns[flexion_at], Some((_, true)));
+            out.flexion.push(value(flexion_at, flexion_is_angle)?);
+            for (at, c) in columns.iter().enumerate() {
+                if let Some((Column::Motion(m), angle)) = c {
+                    let v = value(at, *angle)?;
+                    out.motions[*m as usize].as_mut().expect("present").push(v);
+                }
+            }
+        }
+        if out.is_empty() {
+            bail!("no data rows after endheader");
+        }
+        Ok(out)
     }
 
     /// Parse a table from text ([`CsvTable`]: separator, quoting, comments, byte-order
@@ -295,6 +392,37 @@ impl Field<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An OpenSim table: `kneesim osim`'s angle names (and full coordinate paths) in radians
+    /// with `inDegrees=no` become degrees; kneesim's own names keep their units; the
+    /// export's translations (H in the femoral frame, not S1..S3) are not read.
+    #[test]
+    fn opensim_motions_give_their_angles_in_degrees() {
+        let text = "kinematics\nversion=1\nnRows=2\nnColumns=5\ninDegrees=no\nendheader\n\
+                    time\t/jointset/knee/knee_flexion/value\tknee_abduction\tknee_tx\tap_mm\n\
+                    0\t0\t0.5\t0.01\t-2\n\
+                    1\t1.5707963267948966\t-0.25\t0.02\t3.5\n";
+        let table = KinematicsTable::from_storage(&StorageTable::parse(text).unwrap()).unwrap();
+        assert_eq!(table.flexion, [0.0, 90.0]);
+        assert_eq!(
+            table.motion(Motion::Abduction).unwrap(),
+            [0.5f64.to_degrees(), -0.25f64.to_degrees()]
+        );
+        assert_eq!(
+            table.motion(Motion::AnteriorPosterior).unwrap(),
+            [-2.0, 3.5]
+        );
+        assert!(table.motion(Motion::MedialLateral).is_none());
+        assert_eq!(table.lines, [8, 9]);
+        let no_flexion = text.replace("/jointset/knee/knee_flexion/value", "hip_flexion");
+        let err = KinematicsTable::from_storage(&StorageTable::parse(&no_flexion).unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("no knee_flexion or flexion_deg column"),
+            "{err}"
+        );
+    }
 
     #[test]
     fn reads_a_spreadsheet_export_with_a_byte_order_mark_and_quoted_fields() {

@@ -602,12 +602,14 @@ impl Export {
             in_degrees: true,
             columns: COORDINATES.iter().map(|c| c.to_string()).collect(),
             rows: Vec::new(),
+            row_lines: Vec::new(),
         };
         let mut forces = StorageTable {
             name: "ligament_forces".into(),
             in_degrees: false,
             columns: names,
             rows: Vec::new(),
+            row_lines: Vec::new(),
         };
         for s in &trajectory.states {
             let mut q = osim_coordinates(&s.coordinates, &s.femur_frame, &s.tibia_frame);

@@ -17,6 +17,9 @@ pub struct StorageTable {
     pub columns: Vec<String>,
     /// (time, one value per column).
     pub rows: Vec<(f64, Vec<f64>)>,
+    /// The 1-based line of each row in the file it was parsed from (empty when built in
+    /// memory), for messages.
+    pub row_lines: Vec<usize>,
 }
 
 impl StorageTable {
@@ -82,6 +85,7 @@ impl StorageTable {
         }
         let columns: Vec<String> = labels.collect();
         let mut rows = Vec::new();
+        let mut row_lines = Vec::new();
         for (i, line) in lines {
             if line.trim().is_empty() {
                 continue;
@@ -103,12 +107,14 @@ impl StorageTable {
                 );
             }
             rows.push((values[0], values[1..].to_vec()));
+            row_lines.push(i + 1);
         }
         Ok(StorageTable {
             name,
             in_degrees,
             columns,
             rows,
+            row_lines,
         })
     }
 
@@ -129,10 +135,19 @@ mod tests {
             in_degrees: true,
             columns: vec!["knee_flexion".into(), "knee_tx".into()],
             rows: vec![(0.0, vec![0.1 + 0.2, -1e-9]), (1.0, vec![90.0, 1.0 / 3.0])],
+            row_lines: Vec::new(),
         };
         let text = table.to_text();
         assert!(text.starts_with("kinematics\nversion=1\nnRows=2\nnColumns=3\ninDegrees=yes\nendheader\ntime\tknee_flexion\tknee_tx\n"), "{text}");
-        assert_eq!(StorageTable::parse(&text).unwrap(), table);
+        let back = StorageTable::parse(&text).unwrap();
+        assert_eq!(back.row_lines, [8, 9]);
+        assert_eq!(
+            StorageTable {
+                row_lines: Vec::new(),
+                ..back
+            },
+            table
+        );
     }
 
     #[test]
