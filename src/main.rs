@@ -203,6 +203,13 @@ struct ImportArgs {
     /// `Lepi = [x, y, z]`, `aACL.femur = [x, y, z]`, … (see `docs/model-format.md`).
     #[arg(long, value_name = "FILE")]
     landmarks: Option<PathBuf>,
+    /// Build the model from an OpenSim model (a JAM knee): its knee joint's bodies, frames,
+    /// Blankevoort1991Ligament bundles and cartilage contact (docs/opensim.md).
+    #[arg(long, value_name = "MODEL.osim", conflicts_with_all = ["segmentation", "labels", "label_names", "strict_labels", "meshes", "landmarks"])]
+    osim: Option<PathBuf>,
+    /// With --osim: the knee joint (a CustomJoint).
+    #[arg(long, requires = "osim", default_value = kneesim::osim::import::DEFAULT_JOINT)]
+    joint: String,
 }
 
 #[cfg(feature = "gui")]
@@ -368,7 +375,7 @@ fn main() -> ExitCode {
     remove_temporaries_on_signals();
     let result = match cli.command {
         None => main_job(),
-        Some(Command::Import(args)) => run_import(&args).map(|_| ()),
+        Some(Command::Import(args)) => run_import(&args),
         Some(Command::Info { model }) => info(model.as_deref()),
         Some(Command::Landmarks { model }) => landmarks(model.as_deref()),
         Some(Command::Validate {
@@ -429,6 +436,8 @@ fn main_job() -> Result<()> {
         meshes: Vec::new(),
         side: SideArg::Auto,
         landmarks: None,
+        osim: None,
+        joint: kneesim::osim::import::DEFAULT_JOINT.to_string(),
     };
     run_import(&args)?;
     outln!();
@@ -605,7 +614,24 @@ fn compare(outs: &[PathBuf], output: &Path) -> Result<()> {
     Ok(())
 }
 
-fn run_import(args: &ImportArgs) -> Result<ImportReport> {
+fn run_import(args: &ImportArgs) -> Result<()> {
+    if let Some(file) = &args.osim {
+        check_output_dir(&args.output, &[file.as_path()])?;
+        let import = kneesim::osim::import::import_osim(file, &args.joint)?;
+        import.model.save(&args.output)?;
+        for w in &import.warnings {
+            warn(format_args!("{w}"));
+        }
+        outln!(
+            "{}: {} knee, {} ligaments, {} meshes",
+            file.display(),
+            import.model.file.side.name(),
+            import.model.file.ligaments.len(),
+            import.model.meshes.len()
+        );
+        outln!("model written to {}", args.output.display());
+        return Ok(());
+    }
     let side = match args.side {
         SideArg::Auto => None,
         SideArg::Right => Some(Side::Right),
@@ -652,7 +678,7 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
         model.save(&args.output)?;
         print_import_report(&report)?;
         outln!("model written to {}", args.output.display());
-        return Ok(report);
+        return Ok(());
     }
     let (segmentation, name) = match &args.segmentation {
         Some(path) => (read_segmentation(path)?, path.display().to_string()),
@@ -684,7 +710,7 @@ fn run_import(args: &ImportArgs) -> Result<ImportReport> {
     }
     print_import_report(&report)?;
     outln!("model written to {}", args.output.display());
-    Ok(report)
+    Ok(())
 }
 
 /// A bar on a terminal, nothing otherwise.

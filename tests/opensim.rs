@@ -206,3 +206,149 @@ fn the_export_has_the_solvers_slack_lengths_and_refuses_another_model() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(!d.join("other").exists());
 }
+
+/// The Lenhart2015 JAM knee (tests/data/lenhart2015, see its NOTICE.md).
+fn lenhart() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/lenhart2015/lenhart2015.osim")
+}
+
+/// Each `Blankevoort1991Ligament` of the file by a plain text scan (not the importer's XML
+/// reader): name, linear_stiffness, slack_length in m, and its path points' bodies.
+fn file_ligaments(xml: &str) -> Vec<(String, f64, f64, Vec<String>)> {
+    let field = |body: &str, tag: &str| -> String {
+        let open = format!("<{tag}>");
+        let from = body.find(&open).unwrap() + open.len();
+        body[from..from + body[from..].find('<').unwrap()]
+            .trim()
+            .to_string()
+    };
+    xml.split("<Blankevoort1991Ligament name=\"")
+        .skip(1)
+        .map(|chunk| {
+            let name = chunk[..chunk.find('"').unwrap()].to_string();
+            let body = &chunk[..chunk.find("</Blankevoort1991Ligament>").unwrap()];
+            (
+                name,
+                field(body, "linear_stiffness").parse().unwrap(),
+                field(body, "slack_length").parse().unwrap(),
+                body.split("<socket_parent_frame>")
+                    .skip(1)
+                    .map(|b| b[..b.find('<').unwrap()].to_string())
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+/// `kneesim import --osim` on Lenhart2015: the file's 55 tibiofemoral bundles with its slack
+/// lengths (to 1e-9 m) and stiffnesses, the 24 wrapped ones in one warning, the missing bone
+/// meshes as warnings; and its passive flexion 0 → 90° converges at every step.
+#[test]
+fn the_lenhart2015_knee_imports_and_flexes_to_90_degrees() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let file = lenhart();
+    let out = kneesim(
+        &["import", "--osim", file.to_str().unwrap(), "-o", "model"],
+        d,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let warnings: Vec<&str> = stderr.lines().collect();
+    let wrap = warnings
+        .iter()
+        .find(|w| w.contains("wrap objects dropped"))
+        .unwrap();
+    assert!(wrap.contains("24 of 55 bundles"), "{wrap}");
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("lenhart2015-R-femur-bone.stl") && w.contains("not found")),
+        "{stderr}"
+    );
+
+    let model = kneesim::model::KneeModel::load(&d.join("model")).unwrap();
+    let xml = std::fs::read_to_string(&file).unwrap();
+    let tibiofemoral: Vec<_> = file_ligaments(&xml)
+        .into_iter()
+        .filter(|l| l.3 == ["/bodyset/femur_distal_r", "/bodyset/tibia_proximal_r"])
+        .collect();
+    assert_eq!(tibiofemoral.len(), 55);
+    assert_eq!(model.file.ligaments.len(), 55);
+    for (name, stiffness, slack_m, _) in &tibiofemoral {
+        let l = model
+            .file
+            .ligaments
+            .iter()
+            .find(|l| &l.name == name)
+            .unwrap_or_else(|| panic!("{name} not imported"));
+        assert_eq!(l.stiffness_n_per_strain, *stiffness, "{name}");
+        let slack_mm = l.slack_length_mm.unwrap();
+        assert!(
+            (slack_mm * 1e-3 - slack_m).abs() < 1e-9,
+            "{name}: {slack_mm} mm"
+        );
+        assert_eq!(l.reference_strain, None);
+        assert_eq!(l.path.len(), 2, "{name}");
+    }
+    // E 10 MPa, ν 0.45 and the two 3 mm layers of the Smith2018ContactMeshes.
+    let c = &model.file.contact;
+    assert_eq!(c.law, kneesim::model::ContactLaw::ElasticFoundation);
+    assert!((c.youngs_modulus_mpa - 10.0).abs() < 1e-12);
+    assert!((c.combined_thickness_mm - 6.0).abs() < 1e-12);
+
+    let out = run_ok(
+        &[
+            "simulate",
+            "--model",
+            "model",
+            "--no-return",
+            "--max-flexion",
+            "90",
+            "-o",
+            "sim",
+        ],
+        d,
+    );
+    assert!(out.contains("91 steps, 91 converged"), "{out}");
+}
+
+/// Bad input: one line naming the file and the element, nothing written.
+#[test]
+fn a_bad_osim_file_is_one_line_naming_the_element() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let xml = std::fs::read_to_string(lenhart()).unwrap();
+    for (name, text, needle) in [
+        (
+            "truncated.osim",
+            xml[..5000].to_string(),
+            "not well-formed XML",
+        ),
+        (
+            "nojoint.osim",
+            xml.replace(
+                "<CustomJoint name=\"knee_r\">",
+                "<CustomJoint name=\"knee_x\">",
+            ),
+            "no joint named 'knee_r'",
+        ),
+        (
+            "badslack.osim",
+            xml.replacen(
+                "<slack_length>0.03075</slack_length>",
+                "<slack_length>long</slack_length>",
+                1,
+            ),
+            "<Blankevoort1991Ligament name=\"MCLd1\"> (line",
+        ),
+    ] {
+        std::fs::write(d.join(name), text).unwrap();
+        let out = kneesim(&["import", "--osim", name, "-o", "model"], d);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name}");
+        assert!(err.contains(name) && err.contains(needle), "{name}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(!d.join("model").exists());
+    }
+}

@@ -24,7 +24,9 @@
 //! in the femoral frame (`knee_tx` towards the subject's right, `knee_ty` anterior,
 //! `knee_tz` proximal, m), as OpenSim JAM's knee has them; the pose they give is kneesim's.
 
+pub mod import;
 pub mod storage;
+mod xml;
 
 use crate::anatomy::frames::BoneFrame;
 use crate::anatomy::jcs::{self, JointCoordinates};
@@ -238,7 +240,7 @@ impl Export {
         // The one rule for the slack lengths: the solver's.
         system.set_full_extension_slack_lengths()?;
         let side = model.file.side;
-        let frames = system.frames.clone();
+        let frames = system.frames;
         let ligaments: Vec<OsimLigament> = model
             .file
             .ligaments

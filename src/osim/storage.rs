@@ -91,7 +91,7 @@ impl StorageTable {
                 continue;
             }
             let values = line
-                .split(|c: char| c == '\t' || c == ' ')
+                .split(['\t', ' '])
                 .filter(|s| !s.is_empty())
                 .map(|s| s.parse::<f64>())
                 .collect::<std::result::Result<Vec<f64>, _>>();

@@ -1,0 +1,628 @@
+//! `kneesim import --osim MODEL.osim`: a kneesim model directory from an OpenSim (JAM) knee.
+//!
+//! The knee joint (a `CustomJoint`, `--joint`, default `knee_r`) names the femur and the
+//! tibia: its parent and child bodies, each with the bodies welded to it (a `WeldJoint`
+//! chain, e.g. `femur_r` to `femur_distal_r`). kneesim's model coordinates are the parent
+//! body's frame in millimetres, with the tibia where the joint's default coordinates put it.
+//!
+//! **Frames**: kneesim's anatomical frames are the joint's parent and child frames with
+//! their axes named as kneesim names them: OpenSim's Z (to the subject's right) is kneesim's
+//! X, its X (anterior) kneesim's Y, its Y (superior) kneesim's Z. A JAM knee turns about
+//! Z (flexion), then X (ab/adduction), then Y (rotation), body-fixed — kneesim's X–Y–Z
+//! Grood & Suntay sequence in those names, so kneesim's angles are the CustomJoint's (with
+//! kneesim's signs: JAM's `knee_add_r` is adduction, kneesim's abduction its negative).
+//!
+//! **Ligaments**: every `Blankevoort1991Ligament` whose path runs from the femur's bodies to
+//! the tibia's; `linear_stiffness` (N per unit strain, as kneesim's k), `slack_length` (m →
+//! `slack_length_mm`), `transition_strain` (OpenSim's default 0.06 when absent), path points
+//! (m in their body's frame → model mm). Wrap objects are dropped, with one warning.
+//!
+//! **Contact**: the `Smith2018ArticularContactForce` or `ElasticFoundationForce` whose two
+//! meshes are on the femur and the tibia gives the cartilage: the femoral mesh as the
+//! femoral cartilage, the tibial one split at the tibial frame's sagittal plane (x = 0) into
+//! the medial and lateral plates; `elastic_modulus`, `poissons_ratio` as kneesim's E and ν,
+//! and the two meshes' `thickness`es summed as the elastic foundation's combined thickness h
+//! (the two layers in series, P = K δ / (h1 + h2) for equal K).
+
+use super::xml::Element;
+use crate::mesh::{TriMesh, io as mesh_io};
+use crate::model::{
+    Attachment, Body, ContactLaw, ContactParameters, FrameEntry, KneeModel, Ligament, ModelFile,
+    PointSource, SCHEMA_VERSION, Side, SourceInfo, StructureEntry,
+};
+use crate::structures::Structure;
+use crate::{Error, Result, bail};
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// OpenSim's metres in kneesim's millimetres.
+const MM_PER_M: f64 = 1e3;
+
+/// The default knee joint of a JAM model (the right knee).
+pub const DEFAULT_JOINT: &str = "knee_r";
+
+/// A frame a socket may name: a body, or an offset frame on one.
+#[derive(Debug, Clone)]
+struct FrameRef {
+    body: String,
+    /// The frame in its body's frame, m.
+    offset: Isometry3<f64>,
+}
+
+/// Body-fixed X–Y–Z rotation (OpenSim's `orientation`) and a translation, as an isometry.
+fn offset(translation: [f64; 3], orientation: [f64; 3]) -> Isometry3<f64> {
+    let r = Rotation3::from_axis_angle(&Vector3::x_axis(), orientation[0])
+        * Rotation3::from_axis_angle(&Vector3::y_axis(), orientation[1])
+        * Rotation3::from_axis_angle(&Vector3::z_axis(), orientation[2]);
+    Isometry3::from_parts(
+        Translation3::from(Vector3::from(translation)),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
+/// The body a component path such as `/bodyset/femur_r` names.
+fn body_of(path: &str) -> &str {
+    path.trim_end_matches('/')
+        .rsplit('/')
+        .next()
+        .unwrap_or(path)
+}
+
+/// What a joint connects.
+struct JointLink<'a> {
+    element: &'a Element,
+    parent: FrameRef,
+    child: FrameRef,
+}
+
+/// The frame a joint's socket names: one of its own `<frames>` or a body.
+fn socket_frame(joint: &Element, socket: &str) -> Result<FrameRef> {
+    let Some(path) = joint.text_of(socket) else {
+        bail!("{}: no <{socket}>", joint.describe());
+    };
+    let own = joint.child("frames").and_then(|f| {
+        f.children
+            .iter()
+            .find(|c| c.name.as_deref() == Some(body_of(path)) && !path.starts_with("/bodyset"))
+    });
+    Ok(match own {
+        Some(f) => FrameRef {
+            body: body_of(f.text_of("socket_parent").unwrap_or("")).to_string(),
+            offset: offset(
+                f.vec3("translation", [0.0; 3])?,
+                f.vec3("orientation", [0.0; 3])?,
+            ),
+        },
+        None => FrameRef {
+            body: body_of(path).to_string(),
+            offset: Isometry3::identity(),
+        },
+    })
+}
+
+/// The CustomJoint's mobilizer transform at its coordinates' default values: rotations
+/// body-fixed in order, then translations along parent-fixed axes (Simbody's function-based
+/// mobilizer), each the axis's function of its coordinate.
+fn custom_joint_transform(joint: &Element) -> Result<Isometry3<f64>> {
+    let mut defaults = BTreeMap::new();
+    for c in joint
+        .child("coordinates")
+        .map_or(&[][..], |c| &c.children[..])
+    {
+        let name = c.name.clone().unwrap_or_default();
+        defaults.insert(name, c.number("default_value")?.unwrap_or(0.0));
+    }
+    let Some(transform) = joint.child("SpatialTransform") else {
+        bail!("{}: no <SpatialTransform>", joint.describe());
+    };
+    let mut rotation = Rotation3::identity();
+    let mut translation = Vector3::zeros();
+    for axis in &transform.children {
+        let direction = Vector3::from(axis.vec3("axis", [0.0; 3])?);
+        let coordinate = axis.text_of("coordinates").unwrap_or("");
+        let q = match coordinate {
+            "" => 0.0,
+            name => *defaults.get(name).ok_or_else(|| {
+                Error::invalid(format!(
+                    "{}: coordinate '{name}' is not the joint's",
+                    axis.describe()
+                ))
+            })?,
+        };
+        let value = function_value(axis, q)?;
+        if value == 0.0 {
+            continue;
+        }
+        let Some(unit) = nalgebra::Unit::try_new(direction, 1e-12) else {
+            bail!("{}: the axis is zero", axis.describe());
+        };
+        match axis.name.as_deref().unwrap_or("") {
+            n if n.starts_with("rotation") => {
+                rotation *= Rotation3::from_axis_angle(&unit, value);
+            }
+            n if n.starts_with("translation") => translation += unit.into_inner() * value,
+            _ => bail!("{}: not a rotation or a translation", axis.describe()),
+        }
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::from(translation),
+        UnitQuaternion::from_rotation_matrix(&rotation),
+    ))
+}
+
+/// A TransformAxis's function at `q`: a LinearFunction or a Constant (what JAM knees use).
+fn function_value(axis: &Element, q: f64) -> Result<f64> {
+    let Some(f) = axis
+        .children
+        .iter()
+        .find(|c| c.tag != "coordinates" && c.tag != "axis")
+    else {
+        return Ok(0.0);
+    };
+    match f.tag.as_str() {
+        "LinearFunction" => {
+            let c: Vec<f64> = f
+                .text_of("coefficients")
+                .unwrap_or("1 0")
+                .split_whitespace()
+                .filter_map(|s| s.parse().ok())
+                .collect();
+            match c[..] {
+                [slope, intercept] => Ok(slope * q + intercept),
+                _ => bail!("{}: coefficients are not two numbers", f.describe()),
+            }
+        }
+        "Constant" => Ok(f.number("value")?.unwrap_or(0.0)),
+        _ => bail!(
+            "{}: unsupported function (LinearFunction and Constant are)",
+            f.describe()
+        ),
+    }
+}
+
+/// kneesim's anatomical frame from an OpenSim joint frame: X = its Z, Y = its X, Z = its Y;
+/// origin and axes in model mm.
+fn anatomical_frame(world_from_frame: &Isometry3<f64>) -> FrameEntry {
+    let r = world_from_frame.rotation.to_rotation_matrix();
+    let col = |i: usize| -> [f64; 3] { r.matrix().column(i).into_owned().into() };
+    let o = world_from_frame.translation.vector * MM_PER_M;
+    FrameEntry {
+        origin_mm: o.into(),
+        x_axis: col(2),
+        y_axis: col(0),
+        z_axis: col(1),
+        source: PointSource::User,
+        method: None,
+    }
+}
+
+/// A referenced mesh that is not there: a warning, not a failure.
+fn warn_missing(what: &str, file: &str, warnings: &mut Vec<String>) {
+    warnings.push(format!(
+        "{what}: mesh '{file}' not found beside the model or in its Geometry/"
+    ));
+}
+
+/// What the import found besides the model: one warning per thing dropped or missing.
+pub struct OsimImport {
+    pub model: KneeModel,
+    pub warnings: Vec<String>,
+}
+
+/// Read an OpenSim model's knee `joint` into a kneesim model. Errors name the element.
+pub fn import_osim(path: &Path, joint: &str) -> Result<OsimImport> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let doc = Element::parse(&text).map_err(|e| e.in_file(path))?;
+    build(&doc, path, joint).map_err(|e| e.in_file(path))
+}
+
+fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
+    let mut warnings = Vec::new();
+    let Some(model_el) = doc.child("Model") else {
+        bail!("no <Model> in the <{}> document", doc.tag);
+    };
+    let all = model_el.descendants();
+    let joints: Vec<JointLink> = all
+        .iter()
+        .filter(|e| e.tag.ends_with("Joint") && e.child("socket_child_frame").is_some())
+        .map(|e| {
+            Ok(JointLink {
+                element: e,
+                parent: socket_frame(e, "socket_parent_frame")?,
+                child: socket_frame(e, "socket_child_frame")?,
+            })
+        })
+        .collect::<Result<_>>()?;
+    let Some(knee) = joints
+        .iter()
+        .find(|j| j.element.name.as_deref() == Some(joint_name))
+    else {
+        bail!("no joint named '{joint_name}' (give --joint)");
+    };
+    if knee.element.tag != "CustomJoint" {
+        bail!(
+            "{}: the knee must be a CustomJoint",
+            knee.element.describe()
+        );
+    }
+    // Each body's pose in the femur's (the knee's parent body's) frame, m: across welds from
+    // the femur, across the knee at its default coordinates, across welds from the tibia.
+    let mut femur_bodies: BTreeMap<String, Isometry3<f64>> = BTreeMap::new();
+    femur_bodies.insert(knee.parent.body.clone(), Isometry3::identity());
+    let welds: Vec<&JointLink> = joints
+        .iter()
+        .filter(|j| j.element.tag == "WeldJoint")
+        .collect();
+    let spread = |group: &mut BTreeMap<String, Isometry3<f64>>| loop {
+        let mut grew = false;
+        for w in &welds {
+            // parent body · parent offset = child body · child offset.
+            let (p, c) = (&w.parent, &w.child);
+            if let (Some(x), false) = (group.get(&p.body).copied(), group.contains_key(&c.body)) {
+                group.insert(c.body.clone(), x * p.offset * c.offset.inverse());
+                grew = true;
+            } else if let (Some(x), false) =
+                (group.get(&c.body).copied(), group.contains_key(&p.body))
+            {
+                group.insert(p.body.clone(), x * c.offset * p.offset.inverse());
+                grew = true;
+            }
+        }
+        if !grew {
+            break;
+        }
+    };
+    spread(&mut femur_bodies);
+    let parent_frame = knee.parent.offset;
+    let child_frame = parent_frame * custom_joint_transform(knee.element)?;
+    let mut tibia_bodies = BTreeMap::new();
+    tibia_bodies.insert(
+        knee.child.body.clone(),
+        child_frame * knee.child.offset.inverse(),
+    );
+    spread(&mut tibia_bodies);
+    if femur_bodies.keys().any(|b| tibia_bodies.contains_key(b)) {
+        bail!(
+            "{}: the femur and the tibia are welded together",
+            knee.element.describe()
+        );
+    }
+    let pose_of = |body: &str| -> Option<(Body, Isometry3<f64>)> {
+        femur_bodies
+            .get(body)
+            .map(|x| (Body::Femur, *x))
+            .or_else(|| tibia_bodies.get(body).map(|x| (Body::Tibia, *x)))
+    };
+
+    let side = if joint_name.ends_with("_l") {
+        Side::Left
+    } else {
+        Side::Right
+    };
+    let mut frames = BTreeMap::new();
+    frames.insert("femur".to_string(), anatomical_frame(&parent_frame));
+    frames.insert("tibia".to_string(), anatomical_frame(&child_frame));
+
+    // Ligaments spanning the knee: every point on the femur's or the tibia's bodies, the
+    // first on one and the last on the other.
+    let mut ligaments = Vec::new();
+    let mut wrapped = Vec::new();
+    for l in all.iter().filter(|e| e.tag == "Blankevoort1991Ligament") {
+        let name = l.name.clone().unwrap_or_default();
+        let points: Vec<&Element> = l
+            .descendants()
+            .into_iter()
+            .filter(|e| e.tag == "PathPoint")
+            .collect();
+        let located: Option<Vec<(Body, Point3<f64>)>> = points
+            .iter()
+            .map(|p| {
+                let body = body_of(p.text_of("socket_parent_frame")?);
+                let (b, x) = pose_of(body)?;
+                let local = Point3::from(p.vec3("location", [0.0; 3]).ok()?);
+                Some((b, x * local))
+            })
+            .collect();
+        let Some(mut located) = located else { continue };
+        if located.len() < 2 {
+            continue;
+        }
+        if located[0].0 == Body::Tibia {
+            located.reverse();
+        }
+        let (first, last) = (located[0].0, located[located.len() - 1].0);
+        if first != Body::Femur || last != Body::Tibia {
+            continue;
+        }
+        if l.descendants().iter().any(|e| e.tag == "PathWrap") {
+            wrapped.push(name.clone());
+        }
+        let Some(stiffness) = l.number("linear_stiffness")? else {
+            bail!("{}: no <linear_stiffness>", l.describe());
+        };
+        let Some(slack_m) = l.number("slack_length")? else {
+            bail!("{}: no <slack_length>", l.describe());
+        };
+        ligaments.push(Ligament {
+            name,
+            path: located
+                .iter()
+                .map(|(body, p)| Attachment {
+                    body: *body,
+                    position_mm: (p.coords * MM_PER_M).into(),
+                    position_bone_mm: None,
+                    source: PointSource::User,
+                })
+                .collect(),
+            stiffness_n_per_strain: stiffness,
+            reference_strain: None,
+            slack_length_mm: Some(slack_m * MM_PER_M),
+            // OpenSim's Blankevoort1991Ligament default.
+            transition_strain: l.number("transition_strain")?.unwrap_or(0.06),
+            enabled: l.text_of("appliesForce") != Some("false"),
+        });
+    }
+    if ligaments.is_empty() {
+        bail!(
+            "{}: no Blankevoort1991Ligament spans it",
+            knee.element.describe()
+        );
+    }
+    if !wrapped.is_empty() {
+        warnings.push(format!(
+            "wrap objects dropped (the path runs straight): {} of {} bundles: {}",
+            wrapped.len(),
+            ligaments.len(),
+            wrapped.join(", ")
+        ));
+    }
+
+    // Meshes, resolved as OpenSim does: beside the model file, then in its Geometry/.
+    let dir = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let find = |file: &str| -> Option<PathBuf> {
+        [dir.join(file), dir.join("Geometry").join(file)]
+            .into_iter()
+            .find(|p| p.is_file())
+    };
+    let read = |file: &str, x: &Isometry3<f64>, scale: [f64; 3]| -> Result<Option<TriMesh>> {
+        let Some(p) = find(file) else { return Ok(None) };
+        let mut mesh = mesh_io::read_mesh(&p)?;
+        mesh.transform(|v| {
+            let scaled = Point3::new(v.x * scale[0], v.y * scale[1], v.z * scale[2]);
+            Point3::from((x * scaled).coords * MM_PER_M)
+        });
+        Ok(Some(mesh))
+    };
+
+    // Contact: the force whose two meshes are on the femur and the tibia.
+    let geometries: BTreeMap<String, &Element> = all
+        .iter()
+        .filter(|e| e.tag.ends_with("ContactMesh"))
+        .filter_map(|e| Some((e.name.clone()?, *e)))
+        .collect();
+    let mut meshes: BTreeMap<Structure, TriMesh> = BTreeMap::new();
+    let mut contact = ContactParameters {
+        law: ContactLaw::ElasticFoundation,
+        ..ContactParameters::default()
+    };
+    let mesh_pose = |g: &Element| -> Option<(Body, Isometry3<f64>)> {
+        let (b, x) = pose_of(body_of(g.text_of("socket_frame")?))?;
+        let local = offset(
+            g.vec3("location", [0.0; 3]).ok()?,
+            g.vec3("orientation", [0.0; 3]).ok()?,
+        );
+        Some((b, x * local))
+    };
+    let mut found_contact = false;
+    for force in all
+        .iter()
+        .filter(|e| e.tag == "Smith2018ArticularContactForce" || e.tag == "ElasticFoundationForce")
+    {
+        let names: Vec<String> = if force.tag == "Smith2018ArticularContactForce" {
+            ["socket_target_mesh", "socket_casting_mesh"]
+                .iter()
+                .filter_map(|s| force.text_of(s).map(|p| body_of(p).to_string()))
+                .collect()
+        } else {
+            force
+                .descendants()
+                .iter()
+                .filter(|e| e.tag == "geometry")
+                .flat_map(|e| e.text.split_whitespace().map(str::to_string))
+                .collect()
+        };
+        let on: Vec<(&Element, Body, Isometry3<f64>)> = names
+            .iter()
+            .filter_map(|n| geometries.get(n))
+            .filter_map(|g| mesh_pose(g).map(|(b, x)| (*g, b, x)))
+            .collect();
+        let femoral = on.iter().find(|(_, b, _)| *b == Body::Femur);
+        let tibial = on.iter().find(|(_, b, _)| *b == Body::Tibia);
+        let (Some(femoral), Some(tibial)) = (femoral, tibial) else {
+            continue;
+        };
+        found_contact = true;
+        let file_of = |g: &Element| {
+            g.text_of("mesh_file")
+                .or(g.text_of("filename"))
+                .unwrap_or("")
+                .to_string()
+        };
+        for g in [femoral.0, tibial.0] {
+            if let Some(e) = g.number("elastic_modulus")? {
+                // Pa → MPa.
+                contact.youngs_modulus_mpa = e * 1e-6;
+            }
+            if let Some(nu) = g.number("poissons_ratio")? {
+                contact.poisson_ratio = nu;
+            }
+        }
+        let thickness_m = [femoral.0, tibial.0]
+            .iter()
+            .map(|g| g.number("thickness"))
+            .collect::<Result<Vec<_>>>()?;
+        if let [Some(a), Some(b)] = thickness_m[..] {
+            contact.combined_thickness_mm = (a + b) * MM_PER_M;
+        }
+        match read(&file_of(femoral.0), &femoral.2, [1.0; 3])? {
+            Some(m) => {
+                meshes.insert(Structure::FemoralCartilage, m);
+            }
+            None => warn_missing("femoral cartilage", &file_of(femoral.0), &mut warnings),
+        }
+        match read(&file_of(tibial.0), &tibial.2, [1.0; 3])? {
+            Some(m) => {
+                let tibia_frame = anatomical_frame(&child_frame);
+                let [medial, lateral] = split_plates(&m, &tibia_frame, side)?;
+                meshes.insert(Structure::MedialTibialCartilage, medial);
+                meshes.insert(Structure::LateralTibialCartilage, lateral);
+            }
+            None => warn_missing("tibial cartilage", &file_of(tibial.0), &mut warnings),
+        }
+        break;
+    }
+    if !found_contact {
+        warnings.push(
+            "no Smith2018ArticularContactForce or ElasticFoundationForce between the femur and \
+             the tibia: the contact is between the bones"
+                .to_string(),
+        );
+    }
+
+    // Bones: the display meshes of the bodies, named by their files (femur, tibia, fibula).
+    for (group, body) in [(&femur_bodies, Body::Femur), (&tibia_bodies, Body::Tibia)] {
+        for el in all.iter().filter(|e| e.tag == "Body") {
+            let Some(x) = el.name.as_ref().and_then(|n| group.get(n)) else {
+                continue;
+            };
+            let Some(geometry) = el.child("attached_geometry") else {
+                continue;
+            };
+            for m in geometry.children.iter().filter(|m| m.tag == "Mesh") {
+                let file = m.text_of("mesh_file").unwrap_or("").to_string();
+                let lower = file.to_ascii_lowercase();
+                if lower.contains("cartilage") {
+                    continue;
+                }
+                let structure = match body {
+                    Body::Femur if lower.contains("femur") => Structure::Femur,
+                    _ if lower.contains("fibula") => Structure::Fibula,
+                    Body::Tibia if lower.contains("tibia") => Structure::Tibia,
+                    _ => continue,
+                };
+                match read(&file, x, m.vec3("scale_factors", [1.0; 3])?)? {
+                    Some(mesh) => {
+                        meshes.insert(structure, mesh);
+                    }
+                    None => warn_missing(structure.name(), &file, &mut warnings),
+                }
+            }
+        }
+    }
+    // A model needs a femur and a tibia mesh; the mechanics do not use them, so a missing one
+    // is stood in for by its cartilage (shown, and used for the paths-through-bone check).
+    for (bone, cartilage) in [
+        (Structure::Femur, Structure::FemoralCartilage),
+        (Structure::Tibia, Structure::MedialTibialCartilage),
+    ] {
+        if !meshes.contains_key(&bone) {
+            let Some(stand_in) = meshes.get(&cartilage).cloned() else {
+                bail!("no {bone} mesh and no {cartilage} to stand in for it");
+            };
+            warnings.push(format!(
+                "no {bone} mesh: the {cartilage} stands in for it (display and the \
+                 paths-through-bone check only)"
+            ));
+            meshes.insert(bone, stand_in);
+        }
+    }
+
+    let structures = meshes
+        .keys()
+        .map(|s| {
+            (
+                *s,
+                StructureEntry {
+                    mesh: format!("meshes/{}.stl", s.name()),
+                    label: None,
+                    triangles: 0,
+                    vertices: 0,
+                    area_mm2: 0.0,
+                    volume_mm3: 0.0,
+                    voxel_volume_mm3: None,
+                },
+            )
+        })
+        .collect();
+    let file = ModelFile {
+        schema_version: SCHEMA_VERSION,
+        name: model_el.name.clone().unwrap_or_default(),
+        side,
+        source: Some(SourceInfo {
+            segmentation: format!(
+                "opensim:{}",
+                path.file_name().unwrap_or_default().to_string_lossy()
+            ),
+            dims: None,
+            spacing_mm: None,
+            labels: BTreeMap::new(),
+            kneesim_version: env!("CARGO_PKG_VERSION").to_string(),
+        }),
+        structures,
+        landmarks: BTreeMap::new(),
+        frames,
+        ligaments,
+        contact,
+        gravity: None,
+    };
+    file.validate()?;
+    Ok(OsimImport {
+        model: KneeModel::new(file, meshes),
+        warnings,
+    })
+}
+
+/// One tibial cartilage mesh with both plates as the medial and the lateral plate: each
+/// triangle by the side of the tibial frame's sagittal plane (x = 0) its centroid lies on
+/// (+x is lateral on a right knee). Errors when a side gets no triangle.
+pub fn split_plates(mesh: &TriMesh, tibia: &FrameEntry, side: Side) -> Result<[TriMesh; 2]> {
+    let origin = Point3::from(tibia.origin_mm);
+    let x = Vector3::from(tibia.x_axis);
+    let lateral_sign = match side {
+        Side::Right => 1.0,
+        Side::Left => -1.0,
+    };
+    let mut parts = [Vec::new(), Vec::new()];
+    for t in &mesh.triangles {
+        let c = t
+            .iter()
+            .map(|&i| mesh.vertices[i as usize].coords)
+            .sum::<Vector3<f64>>()
+            / 3.0;
+        let lateral = (c - origin.coords).dot(&x) * lateral_sign > 0.0;
+        parts[lateral as usize].push(*t);
+    }
+    let make = |triangles: &[[u32; 3]], what: &str| -> Result<TriMesh> {
+        if triangles.is_empty() {
+            bail!(
+                "the tibial cartilage has no {what} plate (no triangle on that side of the tibial frame)"
+            );
+        }
+        let mut index = BTreeMap::new();
+        let mut vertices = Vec::new();
+        let triangles = triangles
+            .iter()
+            .map(|t| {
+                t.map(|i| {
+                    *index.entry(i).or_insert_with(|| {
+                        vertices.push(mesh.vertices[i as usize]);
+                        (vertices.len() - 1) as u32
+                    })
+                })
+            })
+            .collect();
+        Ok(TriMesh::new(vertices, triangles))
+    };
+    Ok([make(&parts[0], "medial")?, make(&parts[1], "lateral")?])
+}
