@@ -352,3 +352,54 @@ fn a_bad_osim_file_is_one_line_naming_the_element() {
         assert!(!d.join("model").exists());
     }
 }
+
+/// `xml` with the default value of coordinate `name` set to `value`.
+fn with_default(xml: &str, name: &str, value: f64) -> String {
+    let at = xml.find(&format!("<Coordinate name=\"{name}\">")).unwrap();
+    let tag = "<default_value>0</default_value>";
+    let d = at + xml[at..].find(tag).unwrap();
+    format!(
+        "{}<default_value>{value}</default_value>{}",
+        &xml[..d],
+        &xml[d + tag.len()..]
+    )
+}
+
+/// The imported frames make kneesim's Grood & Suntay angles the CustomJoint's: with the knee
+/// posed at flexion 30°, adduction 5° and internal rotation 10° (JAM's knee_flex_r,
+/// knee_add_r, knee_rot_r), kneesim reads flexion 30°, abduction −5°, external rotation −10°.
+#[test]
+fn imported_frames_read_the_custom_joints_angles() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let mut xml = std::fs::read_to_string(lenhart()).unwrap();
+    for (name, deg) in [
+        ("knee_flex_r", 30.0f64),
+        ("knee_add_r", 5.0),
+        ("knee_rot_r", 10.0),
+    ] {
+        xml = with_default(&xml, name, deg.to_radians());
+    }
+    let file = d.join("posed.osim");
+    std::fs::write(&file, xml).unwrap();
+    std::fs::create_dir_all(d.join("Geometry")).unwrap();
+    for mesh in ["femur", "tibia"] {
+        let name = format!("lenhart2015-R-{mesh}-cartilage.stl");
+        std::fs::copy(
+            lenhart().parent().unwrap().join("Geometry").join(&name),
+            d.join("Geometry").join(&name),
+        )
+        .unwrap();
+    }
+    let import = kneesim::osim::import::import_osim(&file, "knee_r").unwrap();
+    let frames = kneesim::state::ModelFrames::of(&import.model).unwrap();
+    let c = kneesim::anatomy::jcs::joint_coordinates(
+        &frames.femur,
+        &frames.tibia,
+        kneesim::model::Side::Right,
+    )
+    .unwrap();
+    assert!((c.flexion_deg() - 30.0).abs() < 1e-9, "{c:?}");
+    assert!((c.abduction_deg() + 5.0).abs() < 1e-9, "{c:?}");
+    assert!((c.external_rotation_deg() + 10.0).abs() < 1e-9, "{c:?}");
+}

@@ -626,3 +626,46 @@ pub fn split_plates(mesh: &TriMesh, tibia: &FrameEntry, side: Side) -> Result<[T
     };
     Ok([make(&parts[0], "medial")?, make(&parts[1], "lateral")?])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A strip of four triangles across the sagittal plane splits by their centroids: on a
+    /// right knee +x is lateral, on a left one medial; each part keeps only its vertices.
+    #[test]
+    fn the_tibial_cartilage_splits_at_the_sagittal_plane() {
+        let xs = [-20.0, -10.0, 10.0, 20.0];
+        let mut vertices = Vec::new();
+        for x in xs {
+            vertices.push(Point3::new(x, 0.0, 0.0));
+            vertices.push(Point3::new(x, 5.0, 0.0));
+        }
+        // Triangles between columns 0-1 (x < 0) and 2-3 (x > 0), and two straddling 1-2.
+        let triangles = vec![[0, 2, 1], [2, 4, 3], [4, 6, 5], [3, 4, 5]];
+        let mesh = TriMesh::new(vertices, triangles);
+        let frame = FrameEntry {
+            origin_mm: [1.0, 0.0, 0.0],
+            x_axis: [1.0, 0.0, 0.0],
+            y_axis: [0.0, 1.0, 0.0],
+            z_axis: [0.0, 0.0, 1.0],
+            source: PointSource::User,
+            method: None,
+        };
+        // Centroid x less the origin's 1: −17.7 and −4.3 (medial), 15.7 and 2.3 (lateral).
+        let [medial, lateral] = split_plates(&mesh, &frame, Side::Right).unwrap();
+        assert_eq!(medial.triangles.len(), 2);
+        assert_eq!(lateral.triangles.len(), 2);
+        assert_eq!(medial.vertices.len(), 5);
+        assert!(lateral.vertices.iter().all(|p| p.x >= -10.0));
+        let [medial_left, _] = split_plates(&mesh, &frame, Side::Left).unwrap();
+        assert_eq!(medial_left.triangles, lateral.triangles);
+        let err = split_plates(
+            &TriMesh::new(mesh.vertices.clone(), vec![[0, 2, 1]]),
+            &frame,
+            Side::Right,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("no lateral plate"), "{err}");
+    }
+}
