@@ -322,7 +322,7 @@ impl Export {
         if !with_contact {
             warnings.push(format!(
                 "no contact in the OpenSim model: OpenSim's ContactMesh needs closed, \
-                 outward-oriented meshes and {} is not",
+                 outward-oriented meshes, and these are not: {}",
                 open.join(", ")
             ));
         }
