@@ -403,3 +403,66 @@ fn imported_frames_read_the_custom_joints_angles() {
     assert!((c.abduction_deg() + 5.0).abs() < 1e-9, "{c:?}");
     assert!((c.external_rotation_deg() + 10.0).abs() < 1e-9, "{c:?}");
 }
+
+/// `kneesim osim` then `kneesim import --osim` gives the model's frames, bundles and slack
+/// lengths back (the CustomJoint's rotation axes tell the import that its frame axes are
+/// kneesim's own, not JAM's), the two plates of the export's contact joined and split again.
+#[test]
+fn an_exported_knee_imports_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    run_ok(&["import", "-o", "model"], d);
+    run_ok(&["osim", "--model", "model", "-o", "osim"], d);
+    let out = kneesim(
+        &[
+            "import",
+            "--osim",
+            "osim/model.osim",
+            "--joint",
+            "knee",
+            "-o",
+            "back",
+        ],
+        d,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (a, b) = (
+        kneesim::model::KneeModel::load(&d.join("model")).unwrap(),
+        kneesim::model::KneeModel::load(&d.join("back")).unwrap(),
+    );
+    for name in ["femur", "tibia"] {
+        let (fa, fb) = (&a.file.frames[name], &b.file.frames[name]);
+        for (u, v) in [
+            (fa.origin_mm, fb.origin_mm),
+            (fa.x_axis, fb.x_axis),
+            (fa.y_axis, fb.y_axis),
+            (fa.z_axis, fb.z_axis),
+        ] {
+            for k in 0..3 {
+                assert!((u[k] - v[k]).abs() < 1e-9, "{name}: {u:?} {v:?}");
+            }
+        }
+    }
+    let mut system = kneesim::solver::KneeSystem::new(&a).unwrap();
+    system.set_full_extension_slack_lengths().unwrap();
+    assert_eq!(b.file.ligaments.len(), 15);
+    for (l, s) in b.file.ligaments.iter().zip(&system.ligaments) {
+        assert_eq!(l.name, s.name);
+        let slack = s.params.unwrap().slack_mm;
+        assert!(
+            (l.slack_length_mm.unwrap() - slack).abs() < 1e-9,
+            "{}",
+            l.name
+        );
+        assert_eq!(l.stiffness_n_per_strain, s.stiffness_n_per_strain);
+    }
+    let plates = |m: &kneesim::model::KneeModel, s| m.mesh(s).unwrap().triangles.len();
+    use kneesim::structures::Structure::{LateralTibialCartilage, MedialTibialCartilage};
+    for s in [MedialTibialCartilage, LateralTibialCartilage] {
+        assert_eq!(plates(&a, s), plates(&b, s), "{s}");
+    }
+}

@@ -181,17 +181,53 @@ fn function_value(axis: &Element, q: f64) -> Result<f64> {
     }
 }
 
-/// kneesim's anatomical frame from an OpenSim joint frame: X = its Z, Y = its X, Z = its Y;
-/// origin and axes in model mm.
-fn anatomical_frame(world_from_frame: &Isometry3<f64>) -> FrameEntry {
+/// Which of the joint frame's axes are kneesim's X, Y and Z: the axes the CustomJoint's
+/// rotation1, rotation2 and rotation3 turn about (Grood & Suntay: flexion, the floating axis,
+/// the tibial axis) — Z, X, Y for a JAM knee, X, Y, Z for a `kneesim osim` one. Each must lie
+/// along a frame axis, and the three must be a right-handed (cyclic) order.
+fn axis_order(joint: &Element) -> Result<[usize; 3]> {
+    let Some(transform) = joint.child("SpatialTransform") else {
+        bail!("{}: no <SpatialTransform>", joint.describe());
+    };
+    let mut order = [0; 3];
+    for (k, name) in ["rotation1", "rotation2", "rotation3"].iter().enumerate() {
+        let Some(axis) = transform
+            .children
+            .iter()
+            .find(|a| a.name.as_deref() == Some(*name))
+        else {
+            bail!("{}: no TransformAxis {name}", transform.describe());
+        };
+        let v = Vector3::from(axis.vec3("axis", [0.0; 3])?);
+        let i = v.iamax();
+        if v.norm() == 0.0 || v[i].abs() < 0.999 * v.norm() {
+            bail!(
+                "{}: unsupported, the axis is not along one of the joint frame's axes",
+                axis.describe()
+            );
+        }
+        order[k] = i;
+    }
+    if ![[0, 1, 2], [1, 2, 0], [2, 0, 1]].contains(&order) {
+        bail!(
+            "{}: unsupported rotation order (not a right-handed Grood & Suntay sequence)",
+            transform.describe()
+        );
+    }
+    Ok(order)
+}
+
+/// kneesim's anatomical frame from an OpenSim joint frame, its axes in `order` (X, Y, Z;
+/// [`axis_order`]); origin and axes in model mm.
+fn anatomical_frame(world_from_frame: &Isometry3<f64>, order: [usize; 3]) -> FrameEntry {
     let r = world_from_frame.rotation.to_rotation_matrix();
     let col = |i: usize| -> [f64; 3] { r.matrix().column(i).into_owned().into() };
     let o = world_from_frame.translation.vector * MM_PER_M;
     FrameEntry {
         origin_mm: o.into(),
-        x_axis: col(2),
-        y_axis: col(0),
-        z_axis: col(1),
+        x_axis: col(order[0]),
+        y_axis: col(order[1]),
+        z_axis: col(order[2]),
         source: PointSource::User,
         method: None,
     }
@@ -300,9 +336,10 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
     } else {
         Side::Right
     };
+    let order = axis_order(knee.element)?;
     let mut frames = BTreeMap::new();
-    frames.insert("femur".to_string(), anatomical_frame(&parent_frame));
-    frames.insert("tibia".to_string(), anatomical_frame(&child_frame));
+    frames.insert("femur".to_string(), anatomical_frame(&parent_frame, order));
+    frames.insert("tibia".to_string(), anatomical_frame(&child_frame, order));
 
     // Ligaments spanning the knee: every point on the femur's or the tibia's bodies, the
     // first on one and the last on the other.
@@ -443,6 +480,13 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
             continue;
         };
         found_contact = true;
+        if force.tag == "ElasticFoundationForce" {
+            warnings.push(format!(
+                "{}: its spring stiffness is not converted (it does not tell E and h apart); \
+                 kneesim's default E, ν and h are used",
+                force.describe()
+            ));
+        }
         let file_of = |g: &Element| {
             g.text_of("mesh_file")
                 .or(g.text_of("filename"))
@@ -471,14 +515,26 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
             }
             None => warn_missing("femoral cartilage", &file_of(femoral.0), &mut warnings),
         }
-        match read(&file_of(tibial.0), &tibial.2, [1.0; 3])? {
-            Some(m) => {
-                let tibia_frame = anatomical_frame(&child_frame);
-                let [medial, lateral] = split_plates(&m, &tibia_frame, side)?;
-                meshes.insert(Structure::MedialTibialCartilage, medial);
-                meshes.insert(Structure::LateralTibialCartilage, lateral);
+        // Every tibial mesh of the force (one with both plates, as JAM has it, or one per
+        // plate), joined, then split into the plates.
+        let mut joined = TriMesh::new(Vec::new(), Vec::new());
+        for (g, _, x) in on.iter().filter(|(_, b, _)| *b == Body::Tibia) {
+            match read(&file_of(g), x, [1.0; 3])? {
+                Some(m) => {
+                    let base = joined.vertices.len() as u32;
+                    joined.vertices.extend(m.vertices);
+                    joined
+                        .triangles
+                        .extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
+                }
+                None => warn_missing("tibial cartilage", &file_of(g), &mut warnings),
             }
-            None => warn_missing("tibial cartilage", &file_of(tibial.0), &mut warnings),
+        }
+        if !joined.triangles.is_empty() {
+            let tibia_frame = anatomical_frame(&child_frame, order);
+            let [medial, lateral] = split_plates(&joined, &tibia_frame, side)?;
+            meshes.insert(Structure::MedialTibialCartilage, medial);
+            meshes.insert(Structure::LateralTibialCartilage, lateral);
         }
         break;
     }

@@ -2,6 +2,9 @@
 
 use crate::{Result, bail};
 
+/// What `::` stands for while xml-rs reads: characters XML allows inside a name.
+const NESTED: &str = "-.-";
+
 /// One XML element: its tag, `name` attribute, child elements and text.
 #[derive(Debug, Clone, Default)]
 pub struct Element {
@@ -14,8 +17,11 @@ pub struct Element {
 }
 
 impl Element {
-    /// Parse a whole document; its root element.
+    /// Parse a whole document; its root element. OpenSim names nested classes with `::`
+    /// (`<ElasticFoundationForce::ContactParametersSet>`), which XML namespaces forbid in a
+    /// tag; they are read as written.
     pub fn parse(text: &str) -> Result<Element> {
+        let text = text.replace("::", NESTED);
         use xml::common::Position;
         use xml::reader::{EventReader, ParserConfig, XmlEvent};
         let config = ParserConfig::new()
@@ -40,20 +46,21 @@ impl Element {
                     let tag = match &name.prefix {
                         Some(p) => format!("{p}:{}", name.local_name),
                         None => name.local_name.clone(),
-                    };
+                    }
+                    .replace(NESTED, "::");
                     stack.push(Element {
                         tag,
                         name: attributes
                             .iter()
                             .find(|a| a.name.local_name == "name")
-                            .map(|a| a.value.clone()),
+                            .map(|a| a.value.replace(NESTED, "::")),
                         line,
                         ..Element::default()
                     });
                 }
                 XmlEvent::Characters(t) | XmlEvent::CData(t) => {
                     if let Some(top) = stack.last_mut() {
-                        top.text.push_str(&t);
+                        top.text.push_str(&t.replace(NESTED, "::"));
                     }
                 }
                 XmlEvent::EndElement { .. } => {
