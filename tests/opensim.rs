@@ -35,17 +35,22 @@ fn run_ok(args: &[&str], cwd: &Path) -> String {
 }
 
 /// The embedded knee with the elastic-foundation law (the one OpenSim's core has), flexed
-/// 0 → 90° in 15° steps, exported with its run.
-fn exported_run(dir: &Path) {
+/// 0 → 90° in 15° steps, exported with its run; with `straight`, its bundles' wraps removed.
+fn exported_run_of(dir: &Path, straight: bool) {
     run_ok(&["import", "-o", "model"], dir);
     let toml = dir.join("model/model.toml");
-    let text = std::fs::read_to_string(&toml).unwrap();
+    let mut text = std::fs::read_to_string(&toml).unwrap();
     assert!(text.contains("law = \"impact\""));
-    std::fs::write(
-        &toml,
-        text.replace("law = \"impact\"", "law = \"elastic-foundation\""),
-    )
-    .unwrap();
+    text = text.replace("law = \"impact\"", "law = \"elastic-foundation\"");
+    if straight {
+        assert!(text.contains("\nwrap = ["));
+        text = text
+            .lines()
+            .filter(|l| !l.starts_with("wrap = ["))
+            .collect::<Vec<_>>()
+            .join("\n");
+    }
+    std::fs::write(&toml, text).unwrap();
     run_ok(
         &[
             "simulate",
@@ -64,20 +69,19 @@ fn exported_run(dir: &Path) {
     run_ok(&["osim", "--simulated", "sim", "-o", "osim"], dir);
 }
 
-/// What OpenSim measures at the exported poses (tests/opensim/check.py): ligament lengths
-/// against ligaments.csv, the tibia's pose against frames.csv, and the generalised forces that
-/// hold kneesim's solved poses.
-#[test]
-#[ignore = "needs OpenSim 4.6 (scripts/test makes the virtual environment)"]
-fn opensim_loads_the_export_and_holds_kneesims_poses() {
+/// [`exported_run_of`] with the wraps the import fitted.
+fn exported_run(dir: &Path) {
+    exported_run_of(dir, false)
+}
+
+/// OpenSim's measurements of an export (tests/opensim/check.py), as JSON.
+fn opensim_measures(dir: &Path) -> serde_json::Value {
     let python = opensim_python();
-    let dir = tempfile::tempdir().unwrap();
-    exported_run(dir.path());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/opensim/check.py");
     let out = std::process::Command::new(&python)
         .arg(&script)
         .args(["osim", "sim"])
-        .current_dir(dir.path())
+        .current_dir(dir)
         .output()
         .expect("python runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -89,6 +93,20 @@ fn opensim_loads_the_export_and_holds_kneesims_poses() {
     let line = stdout.lines().rev().find(|l| l.starts_with('{')).unwrap();
     let m: serde_json::Value = serde_json::from_str(line).unwrap();
     println!("OpenSim measured: {m}");
+    m
+}
+
+/// What OpenSim measures at the exported poses (tests/opensim/check.py): ligament lengths
+/// against ligaments.csv, the tibia's pose against frames.csv, and the generalised forces that
+/// hold kneesim's solved poses.
+#[test]
+#[ignore = "needs OpenSim 4.6 (scripts/test makes the virtual environment)"]
+fn opensim_loads_the_export_and_holds_kneesims_poses() {
+    // Straight paths: OpenSim's WrapCylinder does not find kneesim's exact wrap (below), and
+    // this test is of the joint, the ligaments and the contact as exported.
+    let dir = tempfile::tempdir().unwrap();
+    exported_run_of(dir.path(), true);
+    let m = opensim_measures(dir.path());
     let get = |k: &str| m[k].as_f64().unwrap();
     assert_eq!(m["rows"], 7);
     assert_eq!(m["ligaments"], 15);
@@ -106,6 +124,32 @@ fn opensim_loads_the_export_and_holds_kneesims_poses() {
             "step {step}: {force_n} N to hold, contact {contact_n} N"
         );
     }
+}
+
+/// With the wraps the import fits: OpenSim's `WrapCylinder` finds the tangent points by a
+/// construction it refines to within 1° of tangency (`WrapCylinder::_make_spiral_path`), not
+/// the exact shortest path kneesim takes (`mechanics::wrap`, Garner & Pandy 2000), so a
+/// wrapped bundle's length differs by up to a few mm where the wrap is a long helix (the
+/// sMCL over its ~90 mm cylinder); every straight bundle still agrees to 0.01 mm.
+#[test]
+#[ignore = "needs OpenSim 4.6 (scripts/test makes the virtual environment)"]
+fn opensim_wraps_the_exported_cylinders_close_to_kneesims_paths() {
+    let dir = tempfile::tempdir().unwrap();
+    exported_run(dir.path());
+    let m = opensim_measures(dir.path());
+    let model = kneesim::model::KneeModel::load(&dir.path().join("model")).unwrap();
+    let per = m["per_ligament_mm"].as_object().unwrap();
+    let mut wrapped = 0;
+    for l in &model.file.ligaments {
+        let gap = per[&l.name].as_f64().unwrap();
+        if l.wrap.is_empty() {
+            assert!(gap < 0.01, "{}: {gap} mm", l.name);
+        } else {
+            wrapped += 1;
+            assert!(gap < 4.0, "{}: {gap} mm", l.name);
+        }
+    }
+    assert!(wrapped >= 4, "{wrapped} wrapped bundles");
 }
 
 /// The export carries the solver's slack lengths (summary.json's, which the solver set) and
@@ -259,7 +303,9 @@ fn the_lenhart2015_knee_imports_and_flexes_to_90_degrees() {
         .iter()
         .find(|w| w.contains("wrap objects dropped"))
         .unwrap();
-    assert!(wrap.contains("24 of 55 bundles"), "{wrap}");
+    // 24 of the 55 wrap; the 8 capsule bundles over the femoral WrapCylinder Capsule_r are
+    // kept, the MCL's 16 over ellipsoids dropped.
+    assert!(wrap.contains("16 of 55 bundles"), "{wrap}");
     assert!(
         warnings
             .iter()

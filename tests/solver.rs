@@ -576,8 +576,13 @@ fn a_rigidly_moved_model_gives_the_same_joint_coordinates() {
     let b = passive_flexion(&moved, &short(), &SolverOptions::default(), |_| {}).unwrap();
     for (sa, sb) in a.trajectory.states.iter().zip(&b.trajectory.states) {
         let (deg, mm) = coordinate_gap(sa, sb);
-        assert!(deg < 2e-3 && mm < 2e-3, "step {}: {deg}° {mm} mm", sa.step);
-        // The straight paths' stretches through bone move with the knee.
+        // Where the pose is not determined (40°, the softest direction under 2.1 N/mm) a
+        // residual within the tolerances, which rounding in the moved coordinates changes,
+        // moves the pose by more.
+        let determined = |s: &State| s.determinacy.is_some_and(|d| d.determined);
+        let bound = if determined(sa) && determined(sb) { 2e-3 } else { 2e-2 };
+        assert!(deg < bound && mm < bound, "step {}: {deg}° {mm} mm", sa.step);
+        // The paths' stretches through bone move with the knee.
         for (la, lb) in sa.ligaments.iter().zip(&sb.ligaments) {
             assert!(
                 (la.inside_bone_mm - lb.inside_bone_mm).abs() < 0.02,

@@ -73,7 +73,7 @@ pub struct WrapFit {
     /// The straight path's deepest crossing over the sweep, mm, and at which flexion.
     pub straight_inside_mm: f64,
     pub at_flexion_deg: f64,
-    /// The same with the fitted surface (all of the bundle's surfaces), mm.
+    /// The same over the surface the bundle keeps (if any), mm.
     pub wrapped_inside_mm: f64,
     pub kept: bool,
 }
@@ -206,28 +206,49 @@ pub fn fit_wraps(
         if crossings.is_empty() {
             continue;
         }
-        // The bundle with the fitted surfaces, tested over the sweep.
-        let mut trial = file.clone();
-        trial.wraps.extend(surfaces.iter().cloned());
-        trial.ligaments[i].wrap = surfaces.iter().map(|s| s.name.clone()).collect();
-        let wrapped = BundlePath::of(&trial, &trial.ligaments[i])?.expect("two points");
-        for (body, deg, straight_mm) in crossings {
-            let worst_wrapped = poses
+        // The bundle with some of the fitted surfaces: the worst crossing of each bone over
+        // the sweep.
+        let worst_with = |chosen: &[WrapSurface]| -> Result<Vec<f64>> {
+            let mut trial = file.clone();
+            trial.wraps.extend(chosen.iter().cloned());
+            trial.ligaments[i].wrap = chosen.iter().map(|s| s.name.clone()).collect();
+            let wrapped = BundlePath::of(&trial, &trial.ligaments[i])?.expect("two points");
+            Ok(crossings
                 .iter()
-                .map(|(_, p)| inside_mm(&bones, body, p, &wrapped.at(p).points()))
-                .fold(0.0, f64::max);
-            let fitted = surfaces.iter().any(|s| s.body == body);
-            let kept = fitted && worst_wrapped <= (1.0 - KEEP_SHARE) * straight_mm;
-            if !kept {
-                surfaces.retain(|s| s.body != body);
+                .map(|(body, _, _)| {
+                    poses
+                        .iter()
+                        .map(|(_, p)| inside_mm(&bones, *body, p, &wrapped.at(p).points()))
+                        .fold(0.0, f64::max)
+                })
+                .collect())
+        };
+        // A surface is kept if it halves its bone's worst crossing.
+        let worst = worst_with(&surfaces)?;
+        for ((body, _, straight_mm), w) in crossings.iter().zip(&worst) {
+            if *w > (1.0 - KEEP_SHARE) * straight_mm {
+                surfaces.retain(|s| s.body != *body);
             }
+        }
+        // One surface per bundle, as OpenSim JAM's knees have (OpenSim wraps a chain one
+        // object at a time, which is not the shortest path over it, so a chain would not
+        // export exactly): of two, the one that leaves less of the path in bone.
+        if surfaces.len() > 1 {
+            let total = |s: &WrapSurface| -> Result<f64> {
+                Ok(worst_with(std::slice::from_ref(s))?.iter().sum())
+            };
+            let (t0, t1) = (total(&surfaces[0])?, total(&surfaces[1])?);
+            surfaces.remove(if t0 <= t1 { 1 } else { 0 });
+        }
+        let worst = worst_with(&surfaces)?;
+        for ((body, deg, straight_mm), w) in crossings.into_iter().zip(worst) {
             fits.push(WrapFit {
                 ligament: name.clone(),
                 body,
                 straight_inside_mm: straight_mm,
                 at_flexion_deg: deg,
-                wrapped_inside_mm: if kept { worst_wrapped } else { straight_mm },
-                kept,
+                wrapped_inside_mm: w,
+                kept: surfaces.iter().any(|s| s.body == body),
             });
         }
         file.ligaments[i].wrap = surfaces.iter().map(|s| s.name.clone()).collect();

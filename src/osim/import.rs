@@ -15,7 +15,8 @@
 //! **Ligaments**: every `Blankevoort1991Ligament` whose path runs from the femur's bodies to
 //! the tibia's; `linear_stiffness` (N per unit strain, as kneesim's k), `slack_length` (m →
 //! `slack_length_mm`), `transition_strain` (OpenSim's default 0.06 when absent), path points
-//! (m in their body's frame → model mm). Wrap objects are dropped, with one warning.
+//! (m in their body's frame → model mm). `WrapCylinder`s become wrap surfaces; other wrap
+//! objects are dropped, with one warning.
 //!
 //! **Contact**: the `Smith2018ArticularContactForce` or `ElasticFoundationForce` whose two
 //! meshes are on the femur and the tibia gives the cartilage: the femoral mesh as the
@@ -28,7 +29,7 @@ use super::xml::Element;
 use crate::mesh::{TriMesh, io as mesh_io};
 use crate::model::{
     Attachment, Body, ContactLaw, ContactParameters, FrameEntry, KneeModel, Ligament, ModelFile,
-    PointSource, SCHEMA_VERSION, Side, SourceInfo, StructureEntry,
+    PointSource, SCHEMA_VERSION, Side, SourceInfo, StructureEntry, WrapSurface,
 };
 use crate::structures::Structure;
 use crate::{Error, Result, bail};
@@ -343,6 +344,41 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
 
     // Ligaments spanning the knee: every point on the femur's or the tibia's bodies, the
     // first on one and the last on the other.
+    // Wrap objects by name: a WrapCylinder on a femur or tibia body becomes a kneesim wrap
+    // surface (an infinite cylinder: OpenSim's is finite, which only matters past its ends);
+    // others (ellipsoids, spheres, tori) are dropped.
+    let mut wraps: Vec<WrapSurface> = Vec::new();
+    let mut wrap_kinds: BTreeMap<String, String> = BTreeMap::new();
+    for body_el in all.iter().filter(|e| e.tag == "Body") {
+        let body_name = body_el.name.clone().unwrap_or_default();
+        for w in body_el.descendants() {
+            if !w.tag.starts_with("Wrap") || w.tag == "WrapObjectSet" {
+                continue;
+            }
+            let name = w.name.clone().unwrap_or_default();
+            wrap_kinds.insert(name.clone(), w.tag.clone());
+            let (Some((body, x)), "WrapCylinder") = (pose_of(&body_name), w.tag.as_str()) else {
+                continue;
+            };
+            let local = offset(
+                w.vec3("translation", [0.0; 3])?,
+                w.vec3("xyz_body_rotation", [0.0; 3])?,
+            );
+            let Some(radius_m) = w.number("radius")? else {
+                bail!("{}: no <radius>", w.describe());
+            };
+            let placed = x * local;
+            wraps.push(WrapSurface {
+                name,
+                body,
+                centre_mm: (placed.translation.vector * MM_PER_M).into(),
+                axis: (placed.rotation * Vector3::z()).into(),
+                radius_mm: radius_m * MM_PER_M,
+                source: PointSource::User,
+                method: Some(format!("OpenSim WrapCylinder on {body_name}")),
+            });
+        }
+    }
     let mut ligaments = Vec::new();
     let mut wrapped = Vec::new();
     for l in all.iter().filter(|e| e.tag == "Blankevoort1991Ligament") {
@@ -372,8 +408,31 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
         if first != Body::Femur || last != Body::Tibia {
             continue;
         }
-        if l.descendants().iter().any(|e| e.tag == "PathWrap") {
-            wrapped.push(name.clone());
+        // Its wraps kneesim has (femoral ones first), and the ones it drops.
+        let mut wrap = Vec::new();
+        for object in l
+            .descendants()
+            .into_iter()
+            .filter(|e| e.tag == "PathWrap")
+            .filter_map(|e| e.text_of("wrap_object"))
+        {
+            match wraps.iter().find(|w| w.name == object) {
+                Some(_) => wrap.push(object.to_string()),
+                None => wrapped.push(format!(
+                    "{name} ({object}, {})",
+                    wrap_kinds.get(object).map_or("not found", String::as_str)
+                )),
+            }
+        }
+        wrap.sort_by_key(|n| {
+            wraps
+                .iter()
+                .find(|w| &w.name == n)
+                .is_some_and(|w| w.body != Body::Femur)
+        });
+        if located.len() != 2 && !wrap.is_empty() {
+            wrapped.push(format!("{name} (a path of {} points)", located.len()));
+            wrap.clear();
         }
         let Some(stiffness) = l.number("linear_stiffness")? else {
             bail!("{}: no <linear_stiffness>", l.describe());
@@ -398,6 +457,7 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
             // OpenSim's Blankevoort1991Ligament default.
             transition_strain: l.number("transition_strain")?.unwrap_or(0.06),
             enabled: l.text_of("appliesForce") != Some("false"),
+            wrap,
         });
     }
     if ligaments.is_empty() {
@@ -406,9 +466,11 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
             knee.element.describe()
         );
     }
+    // The muscles' wrap objects stay behind.
+    wraps.retain(|w| ligaments.iter().any(|l| l.wrap.contains(&w.name)));
     if !wrapped.is_empty() {
         warnings.push(format!(
-            "wrap objects dropped (the path runs straight): {} of {} bundles: {}",
+            "wrap objects dropped (kneesim wraps over cylinders only; the path runs straight past these): {} of {} bundles: {}",
             wrapped.len(),
             ligaments.len(),
             wrapped.join(", ")
@@ -631,6 +693,7 @@ fn build(doc: &Element, path: &Path, joint_name: &str) -> Result<OsimImport> {
         ligaments,
         contact,
         gravity: None,
+        wraps,
     };
     file.validate()?;
     Ok(OsimImport {

@@ -179,6 +179,29 @@ struct OsimLigament {
     transition_strain: f64,
     slack_mm: f64,
     enabled: bool,
+    /// The wrap cylinders the path passes over, by their OpenSim names, in order.
+    wraps: Vec<String>,
+}
+
+/// The OpenSim body a kneesim body is: the fibula moves with the tibia (one rigid body).
+fn body_name(body: Body) -> &'static str {
+    match body {
+        Body::Femur => "femur",
+        Body::Tibia | Body::Fibula => "tibia",
+    }
+}
+
+/// The length of an exported wrap cylinder, m: OpenSim's cylinders are finite, kneesim's
+/// are not; half a metre is longer than any knee's paths.
+const WRAP_CYLINDER_LENGTH_M: f64 = 0.5;
+
+/// A wrap cylinder's `xyz_body_rotation`: a rotation taking OpenSim's cylinder axis (local
+/// Z) onto `axis`.
+fn cylinder_orientation(axis: [f64; 3]) -> [f64; 3] {
+    let to = nalgebra::Vector3::from(axis).normalize();
+    let r = nalgebra::Rotation3::rotation_between(&nalgebra::Vector3::z(), &to)
+        .unwrap_or_else(|| nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI));
+    body_fixed_xyz(&r)
 }
 
 /// Everything the export writes, built before anything is written.
@@ -255,19 +278,13 @@ impl Export {
                     path: l
                         .path
                         .iter()
-                        .map(|a| {
-                            let body = match a.body {
-                                Body::Femur => "femur",
-                                // The fibula moves with the tibia (one rigid body).
-                                Body::Tibia | Body::Fibula => "tibia",
-                            };
-                            (body, a.position_mm)
-                        })
+                        .map(|a| (body_name(a.body), a.position_mm))
                         .collect(),
                     stiffness_n_per_strain: l.stiffness_n_per_strain,
                     transition_strain: l.transition_strain,
                     slack_mm: params.slack_mm,
                     enabled: l.enabled,
+                    wraps: l.wrap.iter().map(|w| component_name(w)).collect(),
                 })
             })
             .collect::<Result<_>>()?;
@@ -418,6 +435,21 @@ impl Export {
                 );
             }
             let _ = writeln!(w, "</attached_geometry>");
+            // kneesim's wrap cylinders on this body (bodies are in model coordinates); the
+            // path wraps around the nearer side, as quadrant "all" does.
+            let _ = writeln!(w, r#"<WrapObjectSet name="wrapobjectset"><objects>"#);
+            for c in model.file.wraps.iter().filter(|c| body_name(c.body) == body) {
+                let _ = writeln!(
+                    w,
+                    r#"<WrapCylinder name="{}"><xyz_body_rotation>{}</xyz_body_rotation><translation>{}</translation><quadrant>all</quadrant><radius>{}</radius><length>{}</length></WrapCylinder>"#,
+                    escape(&component_name(&c.name)),
+                    vec3(cylinder_orientation(c.axis)),
+                    vec3(c.centre_mm.map(|v| v * M_PER_MM)),
+                    num(c.radius_mm * M_PER_MM),
+                    num(WRAP_CYLINDER_LENGTH_M)
+                );
+            }
+            let _ = writeln!(w, "</objects></WrapObjectSet>");
             let _ = writeln!(w, "<mass>{}</mass>", num(mass));
             let _ = writeln!(w, "<mass_center>{}</mass_center>", vec3(com));
             // A shank's order of magnitude (0.05 kg·m²); a static pose does not use it.
@@ -505,7 +537,18 @@ impl Export {
                     vec3(p.map(|v| v * M_PER_MM))
                 );
             }
-            let _ = writeln!(w, "</objects></PathPointSet></GeometryPath>");
+            let _ = writeln!(w, "</objects></PathPointSet>");
+            let _ = writeln!(w, r#"<PathWrapSet><objects>"#);
+            for (i, wrap) in l.wraps.iter().enumerate() {
+                let _ = writeln!(
+                    w,
+                    r#"<PathWrap name="{}-W{}"><wrap_object>{}</wrap_object><method>hybrid</method><range>-1 -1</range></PathWrap>"#,
+                    escape(&l.name),
+                    i + 1,
+                    escape(wrap)
+                );
+            }
+            let _ = writeln!(w, "</objects></PathWrapSet></GeometryPath>");
             // Blankevoort 1991 as OpenSim has it: F = k ε²/(2ε_t) in the toe, k (ε − ε_t/2)
             // beyond, k in N per unit strain — kneesim's law with K_L = k/L0 (mechanics::
             // ligament), so k and ε_t carry over as they are; L0 mm → m.

@@ -4,7 +4,7 @@ python check.py EXPORT_DIR SIMULATION_DIR
 
 Loads EXPORT_DIR/model.osim (initSystem), and at every row of EXPORT_DIR/kinematics.mot
 measures against the kneesim run in SIMULATION_DIR:
-- each ligament's length against ligaments.csv (mm);
+- each ligament's length against ligaments.csv (mm), overall and per ligament;
 - the tibial anatomical frame (the joint's child frame) against frames.csv, as the pose of
   the tibia relative to the femur (kneesim's femur is hinged, OpenSim's welded to ground);
 - the generalised forces that hold the pose (inverse dynamics at zero speed and
@@ -66,7 +66,7 @@ free = [c for c in labels if c != "knee_flexion"]
 solver = osim.InverseDynamicsSolver(model)
 
 worst = {"length_mm": 0.0, "origin_mm": 0.0, "axis": 0.0, "moment_nm": 0.0, "force_n": 0.0,
-         "steps": []}
+         "steps": [], "per_ligament_mm": {}}
 rows_checked = 0
 for i in range(motion.getNumRows()):
     step = int(round(motion.getIndependentColumn()[i]))
@@ -83,7 +83,10 @@ for i in range(motion.getNumRows()):
     for lig in ligaments:
         key = (step, lig.getName())
         if key in lengths_mm:
-            worst["length_mm"] = max(worst["length_mm"], abs(lig.getLength(state) * 1e3 - lengths_mm[key]))
+            gap = abs(lig.getLength(state) * 1e3 - lengths_mm[key])
+            worst["length_mm"] = max(worst["length_mm"], gap)
+            per = worst["per_ligament_mm"]
+            per[lig.getName()] = max(per.get(lig.getName(), 0.0), gap)
 
     # Expected tibial frame in OpenSim's ground: F0 · F_k⁻¹ · T_k.
     fo, fr = frame_of(frames[step], "femur")
