@@ -128,9 +128,11 @@ fn opensim_loads_the_export_and_holds_kneesims_poses() {
 
 /// With the wraps the import fits: OpenSim's `WrapCylinder` finds the tangent points by a
 /// construction it refines to within 1° of tangency (`WrapCylinder::_make_spiral_path`), not
-/// the exact shortest path kneesim takes (`mechanics::wrap`, Garner & Pandy 2000), so a
-/// wrapped bundle's length differs by up to a few mm where the wrap is a long helix (the
-/// sMCL over its ~90 mm cylinder); every straight bundle still agrees to 0.01 mm.
+/// the exact shortest path kneesim takes (`mechanics::wrap`, Garner & Pandy 2000), and over a
+/// chain of two it wraps one object at a time, which is not the shortest path over both. A
+/// bundle over one cylinder agrees to 0.01 mm where the wrap is nearly planar (OPL, dMCLp,
+/// oMCLa: 0.004 mm), one over a long helix or a chain (the sMCL's) by up to a few mm; every
+/// straight bundle agrees to 0.01 mm.
 #[test]
 #[ignore = "needs OpenSim 4.6 (scripts/test makes the virtual environment)"]
 fn opensim_wraps_the_exported_cylinders_close_to_kneesims_paths() {
@@ -146,7 +148,7 @@ fn opensim_wraps_the_exported_cylinders_close_to_kneesims_paths() {
             assert!(gap < 0.01, "{}: {gap} mm", l.name);
         } else {
             wrapped += 1;
-            assert!(gap < 4.0, "{}: {gap} mm", l.name);
+            assert!(gap < 5.0, "{}: {gap} mm", l.name);
         }
     }
     assert!(wrapped >= 4, "{wrapped} wrapped bundles");

@@ -230,16 +230,6 @@ pub fn fit_wraps(
                 surfaces.retain(|s| s.body != *body);
             }
         }
-        // One surface per bundle, as OpenSim JAM's knees have (OpenSim wraps a chain one
-        // object at a time, which is not the shortest path over it, so a chain would not
-        // export exactly): of two, the one that leaves less of the path in bone.
-        if surfaces.len() > 1 {
-            let total = |s: &WrapSurface| -> Result<f64> {
-                Ok(worst_with(std::slice::from_ref(s))?.iter().sum())
-            };
-            let (t0, t1) = (total(&surfaces[0])?, total(&surfaces[1])?);
-            surfaces.remove(if t0 <= t1 { 1 } else { 0 });
-        }
         let worst = worst_with(&surfaces)?;
         for ((body, deg, straight_mm), w) in crossings.into_iter().zip(worst) {
             fits.push(WrapFit {

@@ -288,6 +288,17 @@ impl Export {
                 })
             })
             .collect::<Result<_>>()?;
+        let chains: Vec<&str> = ligaments
+            .iter()
+            .filter(|l| l.wraps.len() > 1)
+            .map(|l| l.name.as_str())
+            .collect();
+        if !chains.is_empty() {
+            warnings.push(format!(
+                "OpenSim wraps a path over two cylinders one at a time, not over the shortest path kneesim takes: the lengths of {} differ by up to a few mm (docs/opensim.md)",
+                chains.join(", ")
+            ));
+        }
         let mut names = std::collections::BTreeSet::new();
         for l in &ligaments {
             if !names.insert(l.name.as_str()) {
