@@ -6,9 +6,13 @@
 // compares it with the CPU twin.
 //
 // Turbo (A. Mikhailov, Google AI blog, 2019), polynomial approximation by R. Du (2019, as used
-// by rerun's re_renderer). Output is sRGB-encoded in [0, 1].
+// by rerun's re_renderer), on TURBO_RANGE of the full map: its near-black ends vanish on the
+// dark background (src/render/colormap.rs `TURBO_RANGE` says why these two). Output is
+// sRGB-encoded in [0, 1].
+const TURBO_RANGE = vec2<f32>(0.12, 0.87);
+
 fn colormap_turbo_srgb(t: f32) -> vec3<f32> {
-    let x = saturate(t);
+    let x = TURBO_RANGE.x + (TURBO_RANGE.y - TURBO_RANGE.x) * saturate(t);
     let v4 = vec4<f32>(1.0, x, x * x, x * x * x);
     let v2 = v4.zw * v4.z;
     let r = dot(v4, vec4<f32>(0.13572138, 4.61539260, -42.66032258, 132.13108234))

@@ -51,10 +51,15 @@ fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     // Two-sided: a mesh seen from inside (clipped, or an open cartilage sheet) is lit too.
     let lambert = abs(dot(n, l));
     var base = mesh.color.rgb;
-    // A scalar of 0 (no contact) keeps the base colour, so the heatmap shows where the
-    // contact is rather than painting the whole plate the colormap's low end.
-    if mesh.scalar.x > 0.5 && in.scalar > 0.0 {
-        base = colormap_turbo_linear(in.scalar * mesh.scalar.y);
+    // A scalar of 0 (no contact) is the no-contact grey, so the heatmap shows where the
+    // contact is rather than painting the whole plate the colormap's low end, and no contact
+    // reads neither as cartilage without a heatmap nor as the colormap's blue low end.
+    if mesh.scalar.x > 0.5 {
+        if in.scalar > 0.0 {
+            base = colormap_turbo_linear(in.scalar * mesh.scalar.y);
+        } else {
+            base = globals.no_contact_color.rgb;
+        }
     }
     return vec4<f32>(base * (AMBIENT + (1.0 - AMBIENT) * lambert), 1.0);
 }

@@ -12,6 +12,8 @@ struct Globals {
     projection: vec4<f32>,
     // rgb: slack-ligament colour (linear).
     slack_color: vec4<f32>,
+    // rgb: a heatmap's colour where there is no contact (linear).
+    no_contact_color: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> globals: Globals;

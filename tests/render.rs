@@ -293,14 +293,14 @@ fn ligaments_slack_grey_taut_coloured_hidden_absent() {
 
 #[test]
 fn colormap_cpu_twin_known_values() {
-    // The polynomial fit's values (R. Du 2019), 8-bit sRGB.
-    assert_eq!(Colormap::Turbo.srgb8(0.0), [35, 23, 27]);
+    // The polynomial fit's values (R. Du 2019) at TURBO_RANGE's ends and middle, 8-bit sRGB.
+    assert_eq!(Colormap::Turbo.srgb8(0.0), [70, 102, 236]);
     assert_eq!(Colormap::Turbo.srgb8(0.5), TURBO_HALF);
     assert_eq!(Colormap::Turbo.srgb8(1.0), TURBO_ONE);
 }
 
-const TURBO_HALF: [u8; 3] = [150, 250, 80];
-const TURBO_ONE: [u8; 3] = [144, 13, 0];
+const TURBO_HALF: [u8; 3] = [146, 251, 82];
+const TURBO_ONE: [u8; 3] = [204, 47, 13];
 
 #[test]
 fn wgsl_colormap_matches_cpu_twin() {

@@ -9,7 +9,7 @@ use super::content::{FrameContent, HeatmapQuantity, frames_of};
 use super::frames::{SequenceReport, SequenceTarget, write_sequence};
 use super::overlay::{Legend, Overlay};
 use crate::model::KneeModel;
-use crate::render::scene::{CARTILAGE_SRGB, SLACK_SRGB, Transform};
+use crate::render::scene::{NO_CONTACT_SRGB, SLACK_SRGB, TENSION_SCALE_MAX_N, Transform};
 use crate::render::{
     Antialiasing, Bounds, Camera, FrameState, GpuDevice, Material, Renderer, Scene, View,
 };
@@ -48,7 +48,8 @@ impl Default for RenderSettings {
 }
 
 /// The tops of the two colour scales, fixed for a whole sequence so that colours compare
-/// between frames.
+/// between frames: the tension's is the one scale of the 3D view too
+/// ([`TENSION_SCALE_MAX_N`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ColourScales {
     pub max_force_n: f32,
@@ -56,25 +57,21 @@ pub struct ColourScales {
     pub max_heatmap: f32,
 }
 
-/// Smallest scale tops: a sequence with no tension or no contact still gets a legend.
-const MIN_FORCE_N: f32 = 10.0;
-/// In the heatmap quantity's unit (0.1 mm, 0.1 MPa).
+/// Smallest heatmap scale top, so that a sequence with no contact still gets a legend: in
+/// the heatmap quantity's unit (0.1 mm, 0.1 MPa).
 const MIN_HEATMAP: f32 = 0.1;
 
 impl ColourScales {
-    /// The largest tension and heatmap value over `frames`, each rounded up to a round
-    /// number (1, 2, 2.5 or 5 × 10^k).
+    /// The one tension scale ([`TENSION_SCALE_MAX_N`]: not fitted to the frames, so that the
+    /// movie's colours are the 3D view's) and the largest heatmap value over `frames`,
+    /// rounded up to a round number (1, 2, 2.5 or 5 × 10^k).
     pub fn of_frames(frames: &[FrameContent]) -> ColourScales {
-        let max_force = frames
-            .iter()
-            .flat_map(|f| &f.ligament_forces_n)
-            .fold(0.0f64, |m, &v| m.max(v)) as f32;
         let max_heatmap = frames
             .iter()
             .flat_map(|f| f.heatmap.iter().flatten())
             .fold(0.0f32, |m, &v| m.max(v));
         ColourScales {
-            max_force_n: round_up(max_force.max(MIN_FORCE_N)),
+            max_force_n: TENSION_SCALE_MAX_N,
             max_heatmap: round_up(max_heatmap.max(MIN_HEATMAP)),
         }
     }
@@ -153,7 +150,7 @@ pub fn frame_state(
 ) -> FrameState {
     let mut state = FrameState::posed(model, &frame.poses, &frame.ligament_forces_n);
     for line in &mut state.ligaments {
-        line.visible = ligaments;
+        line.visible &= ligaments;
     }
     for compartment in Compartment::ALL {
         if let Some(i) = scene.mesh_index(compartment.structure().name()) {
@@ -166,22 +163,20 @@ pub fn frame_state(
     state
 }
 
-/// The overlay of one frame.
-pub fn frame_overlay(
-    frame: &FrameContent,
-    scales: &ColourScales,
-    settings: &RenderSettings,
-) -> Overlay {
+/// The colour legends of a picture with `heatmap` on the plates and, with `ligaments`, the
+/// ligaments coloured by tension, up to `scales`' tops: the exported frames' and the 3D
+/// view's, bottom-right, the heatmap's above the tension's.
+pub fn legends(heatmap: HeatmapQuantity, ligaments: bool, scales: &ColourScales) -> Vec<Legend> {
     let mut legends = Vec::new();
-    if settings.heatmap != HeatmapQuantity::None {
+    if heatmap != HeatmapQuantity::None {
         legends.push(Legend {
-            title: settings.heatmap.name().into(),
+            title: heatmap.name().into(),
             max: scales.max_heatmap,
-            unit: settings.heatmap.unit(),
-            swatch: Some(("no contact", CARTILAGE_SRGB)),
+            unit: heatmap.unit(),
+            swatch: Some(("no contact", NO_CONTACT_SRGB)),
         });
     }
-    if settings.ligaments {
+    if ligaments {
         legends.push(Legend {
             title: "ligament tension".into(),
             max: scales.max_force_n,
@@ -189,6 +184,16 @@ pub fn frame_overlay(
             swatch: Some(("slack", SLACK_SRGB)),
         });
     }
+    legends
+}
+
+/// The overlay of one frame.
+pub fn frame_overlay(
+    frame: &FrameContent,
+    scales: &ColourScales,
+    settings: &RenderSettings,
+) -> Overlay {
+    let legends = legends(settings.heatmap, settings.ligaments, scales);
     Overlay {
         lines: vec![
             format!("flexion {:.1}°", frame.flexion_deg),

@@ -112,6 +112,8 @@ struct Globals {
     /// x: proj\[1\]\[1\].
     projection: [f32; 4],
     slack_color: [f32; 4],
+    /// A heatmap's colour where there is no contact ([`scene::NO_CONTACT_SRGB`]).
+    no_contact_color: [f32; 4],
 }
 
 fn uniform_entry(visibility: wgpu::ShaderStages) -> wgpu::BindGroupLayoutEntry {
@@ -440,6 +442,7 @@ impl Renderer {
         };
         let aspect = width as f32 / height as f32;
         let [sr, sg, sb] = srgb8_to_linear(scene::SLACK_SRGB);
+        let [nr, ng, nb] = srgb8_to_linear(scene::NO_CONTACT_SRGB);
         let globals = Globals {
             view_proj: camera.view_proj(aspect),
             eye: [camera.eye[0], camera.eye[1], camera.eye[2], 1.0],
@@ -451,6 +454,7 @@ impl Renderer {
             ],
             projection: [camera.projection_scale(aspect), 0.0, 0.0, 0.0],
             slack_color: [sr, sg, sb, 1.0],
+            no_contact_color: [nr, ng, nb, 1.0],
         };
         self.queue
             .write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));

@@ -73,6 +73,11 @@ pub struct LigamentLine {
     pub visible: bool,
 }
 
+/// The model's simplifications that show in its pictures, said on them (the 3D view, the
+/// exported PNG and every frame of a sequence): one string, to change with the model.
+pub const MODEL_NOTE: &str =
+    "model: patella fixed to the femur · ligaments straight lines, may pass through bone";
+
 /// Axis-aligned bounds in world mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
@@ -112,8 +117,8 @@ impl Bounds {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
     pub meshes: Vec<SceneMesh>,
-    /// Tension at the top of the ligament colour scale (N): fixed for a whole sequence so
-    /// colours compare between frames.
+    /// Tension at the top of the ligament colour scale (N): [`TENSION_SCALE_MAX_N`] unless a
+    /// test says otherwise.
     pub max_force_n: f32,
     /// Drawn ligament width (mm).
     pub ligament_width_mm: f32,
@@ -130,6 +135,16 @@ pub const BONE_SRGB: [u8; 3] = [232, 222, 196];
 pub const CARTILAGE_SRGB: [u8; 3] = [110, 150, 215];
 /// Slack ligament colour, 8-bit sRGB: neutral grey.
 pub const SLACK_SRGB: [u8; 3] = [140, 140, 140];
+/// A heatmap's colour where there is no contact, 8-bit sRGB: a mid grey, which no colour of
+/// the colormap comes near (ΔE*ab ≥ 41), nor the cartilage's blue (38) or the bone (37), so
+/// that no contact is not read as low contact or as a plate without a heatmap.
+pub const NO_CONTACT_SRGB: [u8; 3] = [128, 128, 128];
+/// Top of the one ligament tension scale, N: the 3D view, the exported PNG, the PNG
+/// sequence and the movie all colour a ligament by force / this, so that one tension has
+/// one colour everywhere and between runs (an intact and an ACL-deficient knee). 250 N
+/// holds the passive-flexion and clinical-laxity forces of the embedded knee (the ALL and
+/// the PCL bundles reach 150–200 N); a larger force shows the top colour.
+pub const TENSION_SCALE_MAX_N: f32 = 250.0;
 /// Default background, 8-bit sRGB: dark slate, distinct from every material.
 pub const BACKGROUND_SRGB: [u8; 3] = [28, 32, 40];
 
@@ -137,7 +152,7 @@ impl Default for Scene {
     fn default() -> Self {
         Scene {
             meshes: Vec::new(),
-            max_force_n: 500.0,
+            max_force_n: TENSION_SCALE_MAX_N,
             ligament_width_mm: 3.0,
             background: BACKGROUND_SRGB,
             // Patient LPS world: +x is the patient's left, lateral for a left knee.
@@ -281,7 +296,8 @@ impl FrameState {
     /// The femur and tibia at `poses` (the patella, which has no joint of its own in the
     /// tibiofemoral model, rides with the femur), each ligament drawn straight between its
     /// attachments carried by their bodies, with tension `ligament_forces_n[i]` for the
-    /// model's ligament `i` (slack where missing).
+    /// model's ligament `i` (slack where missing). A ligament out of the mechanics (a
+    /// rupture: `enabled` false) is not drawn: the picture is the knee that is solved.
     pub fn posed(model: &KneeModel, poses: &BodyPoses, ligament_forces_n: &[f64]) -> FrameState {
         let ligaments = model
             .file
@@ -294,7 +310,7 @@ impl FrameState {
                     from: posed_attachment(poses, &pair[0]),
                     to: posed_attachment(poses, &pair[1]),
                     force_n,
-                    visible: true,
+                    visible: ligament.enabled,
                 })
             })
             .collect();
