@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use eframe::egui;
 use egui::accesskit::Role;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT as _, Queryable};
 use egui_kittest::{Harness, SnapshotOptions, wgpu::WgpuTestRenderer};
 use image::RgbaImage;
 use kneesim::anatomy::jcs::joint_coordinates;
@@ -95,6 +95,19 @@ fn short_flexion(max_flexion_deg: f64, step_deg: f64) -> StateSource {
     })
 }
 
+/// The 3D view above its legends and note (which egui paints over it: the legend's bar holds
+/// every colour of the scale, its text anti-aliased greys).
+fn knee_rect(app: &ViewerApp) -> egui::Rect {
+    let rect = app.scene_rect().unwrap();
+    // A legend's title row and padding above its bar.
+    let top = app
+        .legend_bars()
+        .iter()
+        .map(|bar| bar.min.y - 30.0)
+        .fold(rect.max.y - 40.0, f32::min);
+    rect.with_max_y(top)
+}
+
 /// Pixels inside the 3D view within `tolerance` of `color` (8-bit sRGB) in every channel.
 fn count_color(image: &RgbaImage, rect: egui::Rect, color: [u8; 3], tolerance: u8) -> usize {
     let (x0, y0) = (rect.min.x.ceil() as u32, rect.min.y.ceil() as u32);
@@ -136,7 +149,7 @@ fn unchecking_aacl_hides_its_line() {
     let scene = Scene::from_model(&knee());
     // Ligaments are unlit: exactly the colormap colour of their tension (shaders/lines.wgsl).
     let color = Colormap::Turbo.srgb8((force_n as f32 / scene.max_force_n).min(1.0));
-    let rect = app.scene_rect().unwrap();
+    let rect = knee_rect(app);
     let before = harness.render().unwrap();
     let shown = count_color(&before, rect, color, 3);
     assert!(shown > 150, "aACL colour {color:?}: only {shown} pixels");
@@ -180,8 +193,6 @@ fn removing_aacl_from_mechanics_recomputes_without_it() {
     let pacl = harness.state().state.ligament_index("pACL").unwrap();
     let before = harness.state().state.current().unwrap();
     assert!(before.ligaments[aacl].force_n > 20.0);
-    harness.get_by_label("aACL").click_secondary();
-    harness.run();
     harness.get_by_label("Remove aACL from mechanics").click();
     harness.run_steps(2);
     assert!(
@@ -786,7 +797,158 @@ fn scenario_acl_deficient_resolves_without_the_acl() {
         .map(|(a, b)| (free_coordinates(a) - free_coordinates(b)).abs().max())
         .fold(0.0, f64::max);
     assert!(moved > 1e-3, "the ACL-deficient knee did not move: {moved}");
-    assert_eq!(harness.get_all_by_label("removed").count(), 2);
+    // Both bundles and their group.
+    assert_eq!(harness.get_all_by_label("removed").count(), 3);
+}
+
+/// A removed bundle is not drawn and the list says so: in the ACL-deficient knee the ACL's
+/// boxes are unticked and disabled, its rows read "removed", and with every other group
+/// hidden the 3D view holds no ligament pixel at all (on main the ACL stayed in the notch,
+/// slack grey, its boxes ticked).
+#[test]
+fn a_removed_bundle_is_not_drawn_and_reads_removed() {
+    use kneesim::render::scene::SLACK_SRGB;
+    let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
+    harness.state_mut().state.set_view(View::Posterior);
+    harness.get_by_label("scenario").click();
+    harness.run();
+    harness.get_by_label("ACL-deficient").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    harness.run();
+    for name in ["aACL", "pACL", "ACL"] {
+        let node = harness.get_by_label(name);
+        assert!(node.accesskit_node().is_disabled(), "{name} is enabled");
+        assert_ne!(
+            node.accesskit_node().toggled(),
+            Some(egui::accesskit::Toggled::True),
+            "{name} is ticked"
+        );
+    }
+    assert_eq!(harness.get_all_by_label("removed").count(), 3);
+    // The buttons say what they do.
+    harness.get_by_label("Restore aACL to mechanics");
+    harness.get_by_label("Remove LCL from mechanics");
+    let state = &harness.state().state;
+    let aacl = state.ligament_index("aACL").unwrap();
+    assert!(state.ligament_visible[aacl], "hiding is not removing");
+    assert!(!state.ligament_shown(aacl));
+    assert!(state.frame_state().ligaments.iter().any(|l| l.visible));
+    for group in ["PCL", "MCL", "lateral", "capsule"] {
+        harness.get_by_role_and_label(Role::CheckBox, group).click();
+        harness.run();
+    }
+    let rect = knee_rect(harness.state());
+    let image = harness.render().unwrap();
+    assert_eq!(
+        count_color(&image, rect, SLACK_SRGB, 2),
+        0,
+        "slack lines drawn"
+    );
+    let frame = harness.state().state.frame_state();
+    assert!(
+        frame.ligaments.iter().all(|l| !l.visible),
+        "a line is drawn"
+    );
+}
+
+/// The scenario and the hand overrides are one name, and picking a scenario solves it as it
+/// is: a hand-restored aACL does not survive picking "ACL-deficient" (on main it did, the
+/// box reading "ACL-deficient"); "reset" forgets the overrides.
+#[test]
+fn picking_a_scenario_resets_the_hand_overrides() {
+    let mut harness = viewer_of(short_flexion(20.0, 10.0), true);
+    let aacl = harness.state().state.ligament_index("aACL").unwrap();
+    let pick = |harness: &mut Harness<'static, ViewerApp>, scenario: &str| {
+        harness.get_by_label("scenario").click();
+        harness.run();
+        harness.get_by_label(scenario).click();
+        harness.step();
+        harness.state_mut().wait_for_states();
+        harness.run();
+    };
+    pick(&mut harness, "ACL-deficient");
+    harness.get_by_label("Restore aACL to mechanics").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    harness.run();
+    assert!(harness.state().state.in_mechanics(aacl));
+    let name = "ACL-deficient + aACL restored";
+    assert_eq!(harness.state().solved_label(), name);
+    // The menu shows it (the combo box's button).
+    assert!(
+        harness.query_by_label(name).is_some() || harness.query_by_value(name).is_some(),
+        "the scenario menu does not show {name:?}"
+    );
+    // "reset": the scenario as it is.
+    harness.get_by_label("reset").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    harness.run();
+    assert!(!harness.state().state.in_mechanics(aacl));
+    assert_eq!(harness.state().solved_label(), "ACL-deficient");
+    // Restored again, then intact, then ACL-deficient: the restoration is gone.
+    harness.get_by_label("Restore aACL to mechanics").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    pick(&mut harness, "intact");
+    assert_eq!(harness.state().solved_label(), "intact");
+    pick(&mut harness, "ACL-deficient");
+    assert_eq!(harness.state().solved_label(), "ACL-deficient");
+    let state = &harness.state().state;
+    assert!(!state.in_mechanics(aacl), "the hand-restored aACL survived");
+    assert!(
+        state
+            .trajectory
+            .states
+            .iter()
+            .all(|s| s.ligaments[aacl].force_n == 0.0)
+    );
+}
+
+/// One tension scale: the 3D view's lines, its legend and the exports' legend all run to
+/// [`TENSION_SCALE_MAX_N`] (on main the view used 500 N and a sequence its own fitted top),
+/// the legend's bar is the colormap, and the model's simplifications are written on the
+/// view.
+#[test]
+fn the_view_draws_the_one_tension_scale_and_the_model_note() {
+    use kneesim::export::content::{HeatmapQuantity, frames_of};
+    use kneesim::export::render::ColourScales;
+    use kneesim::render::scene::{MODEL_NOTE, TENSION_SCALE_MAX_N};
+    let mut harness = viewer();
+    harness.run();
+    let app = harness.state();
+    assert_eq!(Scene::from_model(&knee()).max_force_n, TENSION_SCALE_MAX_N);
+    let frames = frames_of(&knee(), &app.state.trajectory, HeatmapQuantity::Penetration).unwrap();
+    assert_eq!(
+        ColourScales::of_frames(&frames).max_force_n,
+        TENSION_SCALE_MAX_N
+    );
+    harness.get_by_label("ligament tension");
+    harness.get_by_label("250 N");
+    harness.get_by_label("slack");
+    harness.get_by_label("penetration");
+    harness.get_by_label("no contact");
+    harness.get_by_label(MODEL_NOTE);
+    let bars = harness.state().legend_bars().to_vec();
+    assert_eq!(bars.len(), 2, "heatmap and tension legends");
+    let image = harness.render().unwrap();
+    let tension = bars[1];
+    for k in [1, 8, 16, 24, 31] {
+        let t = (k as f32 + 0.5) / 32.0;
+        let x = tension.min.x + t * tension.width();
+        let p = image.get_pixel(x as u32, tension.center().y as u32).0;
+        let want = Colormap::Turbo.srgb8(t);
+        assert!(
+            (0..3).all(|c| p[c].abs_diff(want[c]) <= 3),
+            "legend at t = {t}: {p:?}, want {want:?}"
+        );
+    }
+    // Without a heatmap its legend goes.
+    harness.state_mut().state.heatmap = HeatmapQuantity::None;
+    harness.run();
+    assert_eq!(harness.state().legend_bars().len(), 1);
+    assert!(harness.query_by_label("no contact").is_none());
 }
 
 #[test]
@@ -893,7 +1055,7 @@ fn a_re_solve_keeps_the_run_before_as_a_faded_reference() {
     }
     assert_eq!(
         harness.state().state.reference.as_ref().unwrap().label,
-        "intact −aACL"
+        "intact + aACL removed"
     );
     // Another protocol has other steps: nothing to compare with, and an export into the
     // same directory leaves no earlier comparison behind.
@@ -1572,7 +1734,7 @@ fn painting_as_a_window_gives_the_screenshots_picture() {
         let mut app = ViewerApp::new(knee(), StateSource::prescribed(), Some(&rs), || {}).unwrap();
         app = app.with_flexion_deg(30.0);
         let image = screenshot(&mut app, &rs, 1024, 640).unwrap();
-        (image, app.scene_rect().unwrap())
+        (image, knee_rect(&app))
     });
     let [(predictable, rect), (as_window, window_rect)] = &shots;
     assert_eq!(rect, window_rect);

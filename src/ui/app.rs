@@ -179,6 +179,17 @@ impl ViewerApp {
         self.view.rect()
     }
 
+    /// Where the 3D view's colour legends' bars were last painted (points).
+    pub fn legend_bars(&self) -> &[egui::Rect] {
+        self.view.legend_bars()
+    }
+
+    /// The knee the states solve, as one name: the scenario with the ligaments removed or
+    /// restored by hand ("ACL-deficient + aACL restored").
+    pub fn solved_label(&self) -> String {
+        self.run.solved_label()
+    }
+
     /// Frames the 3D view has actually drawn (unchanged frames are not redrawn).
     pub fn scene_draws(&self) -> u64 {
         self.view.draws()
@@ -279,6 +290,7 @@ impl ViewerApp {
         match request {
             Some(MenuRequest::Solve(protocol, scenario)) => self.choose(protocol, scenario),
             Some(MenuRequest::Failed(message)) => self.files.message = Some(message),
+            Some(MenuRequest::ResetOverrides) => self.run.reset_overrides(&mut self.state),
             None => {}
         }
     }

@@ -18,12 +18,35 @@ const REFERENCE_FADE: f32 = 0.5;
 /// A named, coloured series of (x, y) points.
 type Series = (String, egui::Color32, Vec<[f64; 2]>);
 
-/// Colour of series `i` of a plot: egui_plot's automatic palette, fixed by index (the
-/// ligament list's swatches too, so that they name the force plot's lines).
+/// The series colours, 8-bit sRGB: fifteen, one per bundle of the paper's knee, chosen
+/// greedily on a 16-level sRGB grid to maximise the smallest CIELAB difference among them
+/// (farthest-point sampling from a red), over the colours with at least 4.5:1 contrast on
+/// the dark panels (WCAG 2.1 SC 1.4.3, against egui's panel grey (27, 27, 27)): every pair
+/// differs by ΔE*ab ≥ 42, every colour stands out on the panel.
+pub const SERIES_SRGB: [[u8; 3]; 15] = [
+    [255, 34, 85],
+    [0, 255, 0],
+    [0, 204, 238],
+    [221, 0, 255],
+    [238, 187, 0],
+    [238, 170, 255],
+    [68, 153, 68],
+    [255, 221, 187],
+    [255, 0, 170],
+    [238, 102, 0],
+    [0, 136, 255],
+    [204, 255, 102],
+    [0, 255, 204],
+    [221, 119, 136],
+    [136, 136, 153],
+];
+
+/// Colour of series `i` of a plot ([`SERIES_SRGB`], fixed by index, again from the first
+/// past fifteen): the ligament list's swatches too, so that they name the force plot's
+/// lines.
 pub fn series_color(i: usize) -> egui::Color32 {
-    // The golden angle spreads hues evenly for any count (as egui_plot's auto colours do).
-    let hue = (i as f32 * 0.618_034).fract();
-    egui::ecolor::Hsva::new(hue, 0.85, 0.5, 1.0).into()
+    let [r, g, b] = SERIES_SRGB[i % SERIES_SRGB.len()];
+    egui::Color32::from_rgb(r, g, b)
 }
 
 /// The plots panel and the one thing it owns.
@@ -213,7 +236,7 @@ impl PlotsPanel {
             .ligaments
             .iter()
             .enumerate()
-            .filter(|&(i, _)| state.ligament_visible[i])
+            .filter(|&(i, _)| state.ligament_shown(i))
             .collect();
         let mut lines = Vec::new();
         if let Some((label, reference)) = runs.reference.as_ref().filter(|_| self.show_reference) {
@@ -258,6 +281,33 @@ fn add_lines(plot: &mut egui_plot::PlotUi<'_>, size_px: [f32; 2], lines: &[Serie
                     .id((name, k))
                     .color(*color),
             );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::colormap::{contrast_ratio, delta_e76};
+
+    /// Every pair of the fifteen ligament colours differs by ΔE*ab > 25 (ten times the
+    /// just-noticeable 2.3, Mahy et al. 1994): told apart at a glance as 8 px swatches and
+    /// thin lines, where the golden-angle hues gave pairs as close as ΔE 9 (pPCL/OPL); each
+    /// has 4.5:1 contrast on the panel.
+    #[test]
+    fn fifteen_ligament_colours_are_distinct() {
+        let colours: Vec<[u8; 3]> = (0..15)
+            .map(|i| {
+                let c = series_color(i);
+                [c.r(), c.g(), c.b()]
+            })
+            .collect();
+        for i in 0..15 {
+            assert!(contrast_ratio(colours[i], [27, 27, 27]) >= 4.5, "{i}");
+            for j in i + 1..15 {
+                let d = delta_e76(colours[i], colours[j]);
+                assert!(d > 25.0, "series {i} and {j}: ΔE {d}");
+            }
         }
     }
 }

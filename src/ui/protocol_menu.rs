@@ -16,6 +16,8 @@ pub enum MenuRequest {
     Solve(ProtocolChoice, Scenario),
     /// A scenario file could not be loaded: this one-line message.
     Failed(String),
+    /// Forget the ligaments removed or restored by hand: the scenario as it is.
+    ResetOverrides,
 }
 
 /// The menus' own state.
@@ -55,18 +57,34 @@ impl ProtocolMenu {
                     }
                 });
             let shown = run.scenario();
+            // The knee solved, as one name: the scenario with the hand overrides.
             egui::ComboBox::from_label("scenario")
-                .selected_text(shown.label())
+                .selected_text(run.solved_label())
                 .show_ui(ui, |ui| {
                     let choices = Scenario::built_in()
                         .into_iter()
                         .chain(self.scenario_files.iter().cloned());
                     for s in choices {
-                        if ui.selectable_label(*shown == s, s.label()).clicked() && *shown != s {
-                            request = Some(MenuRequest::Solve(current, s));
+                        // Picking a scenario solves it as it is, overrides forgotten.
+                        let selected = *shown == s && !run.overridden();
+                        if ui.selectable_label(selected, s.label()).clicked() && !selected {
+                            request = Some(if *shown == s {
+                                MenuRequest::ResetOverrides
+                            } else {
+                                MenuRequest::Solve(current, s)
+                            });
                         }
                     }
                 });
+            let reset = ui
+                .add_enabled(run.overridden(), egui::Button::new("reset"))
+                .on_hover_text(format!(
+                    "Solve {} as it is: the ligaments removed or restored by hand go back",
+                    shown.label()
+                ));
+            if reset.clicked() {
+                request = Some(MenuRequest::ResetOverrides);
+            }
             if let Some(loaded) = self.scenario_file(ui, run) {
                 request = Some(match loaded {
                     Ok(s) => MenuRequest::Solve(current, s),

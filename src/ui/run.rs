@@ -37,6 +37,9 @@ pub struct RunSource {
     mechanics_overrides: Vec<Option<bool>>,
     /// What the computed run shown solves ([`ReferenceRun::label`]).
     run_label: String,
+    /// Whether the hand overrides change the scenario's knee (the run is not the scenario
+    /// as it is).
+    overridden: bool,
     /// A scenario to solve once the run under way is in ([`Start::then_scenario`]).
     queued_scenario: Option<Scenario>,
     /// Flexion to show once every state is in (`--flexion`).
@@ -63,6 +66,7 @@ impl RunSource {
             base_model: model,
             scenario: Scenario::Intact,
             run_label: String::new(),
+            overridden: false,
             queued_scenario: None,
             initial_flexion_deg: None,
             initial_step: None,
@@ -155,10 +159,11 @@ impl RunSource {
     }
 
     /// The model the protocol runs on: the opened one in the scenario, with the user's
-    /// removals from (and restorations to) the mechanics; and its [`ReferenceRun::label`].
-    fn mechanics_model(&self) -> Result<(KneeModel, String)> {
+    /// removals from (and restorations to) the mechanics; its [`ReferenceRun::label`]
+    /// ([`knee_label`]); and whether the overrides changed the scenario's knee.
+    fn mechanics_model(&self) -> Result<(KneeModel, String, bool)> {
         let mut model = self.scenario.apply(&self.base_model)?;
-        let mut label = self.scenario.label();
+        let (mut removed, mut restored) = (Vec::new(), Vec::new());
         for (ligament, choice) in model
             .file
             .ligaments
@@ -167,13 +172,29 @@ impl RunSource {
         {
             if let Some(enabled) = *choice {
                 if ligament.enabled != enabled {
-                    let sign = if enabled { '+' } else { '−' };
-                    label.push_str(&format!(" {sign}{}", ligament.name));
+                    let changed = if enabled { &mut restored } else { &mut removed };
+                    changed.push(ligament.name.clone());
                 }
                 ligament.enabled = enabled;
             }
         }
-        Ok((model, label))
+        let overridden = !(removed.is_empty() && restored.is_empty());
+        let label = knee_label(&self.scenario.label(), &removed, &restored);
+        Ok((model, label, overridden))
+    }
+
+    /// Whether ligaments removed or restored by hand change the scenario's knee.
+    pub fn overridden(&self) -> bool {
+        self.overridden
+    }
+
+    /// Forget the ligaments removed or restored by hand and solve the scenario as it is.
+    pub fn reset_overrides(&mut self, state: &mut ViewerState) {
+        self.mechanics_overrides.iter_mut().for_each(|o| *o = None);
+        if self.computed.is_some() {
+            self.return_after_solve(state, true);
+            self.start_worker(state, true);
+        }
     }
 
     /// With `compare` (the same protocol re-solved on another knee, `label`), the finished
@@ -199,7 +220,10 @@ impl RunSource {
     /// [`RunSource::keep_reference`].
     fn start_worker(&mut self, state: &mut ViewerState, compare: bool) {
         let (model, label) = match self.mechanics_model() {
-            Ok((model, label)) => (Arc::new(model), label),
+            Ok((model, label, overridden)) => {
+                self.overridden = overridden;
+                (Arc::new(model), label)
+            }
             Err(e) => {
                 state.error = Some(format!("scenario {}: {e}", self.scenario.label()));
                 return;
@@ -270,8 +294,11 @@ impl RunSource {
         self.start_worker(state, true);
     }
 
-    /// Solve `protocol` on the knee in `scenario` (the user's removals from the mechanics
-    /// kept), cancelling the solve under way; the view returns to the current flexion.
+    /// Solve `protocol` on the knee in `scenario`, cancelling the solve under way; the view
+    /// returns to the current flexion. Another scenario than the one shown forgets the
+    /// ligaments removed or restored by hand (picking "ACL-deficient" solves the
+    /// ACL-deficient knee, whatever was restored before); the same scenario (another
+    /// protocol) keeps them.
     pub fn choose(
         &mut self,
         state: &mut ViewerState,
@@ -283,6 +310,9 @@ impl RunSource {
             return;
         }
         let same_protocol = self.protocol().is_some_and(|p| p.same_kind(&protocol));
+        if scenario != self.scenario {
+            self.mechanics_overrides.iter_mut().for_each(|o| *o = None);
+        }
         self.scenario = scenario;
         self.computed = Some(StateSource::Solver(protocol));
         self.return_after_solve(state, same_protocol);
@@ -413,4 +443,16 @@ impl RunSource {
         self.live_requested
             .is_some_and(|f| state.live.as_ref().is_none_or(|(a, _)| *a != f))
     }
+}
+
+/// The one name of a knee: its scenario, then the ligaments taken out of the mechanics and
+/// put back by hand, e.g. "ACL-deficient + aACL restored", "intact + aACL, pACL removed".
+pub fn knee_label(scenario: &str, removed: &[String], restored: &[String]) -> String {
+    let mut label = scenario.to_string();
+    for (names, what) in [(removed, "removed"), (restored, "restored")] {
+        if !names.is_empty() {
+            label.push_str(&format!(" + {} {what}", names.join(", ")));
+        }
+    }
+    label
 }

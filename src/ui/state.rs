@@ -47,6 +47,30 @@ pub const LIGAMENT_GROUPS: [LigamentGroup; 5] = [
     },
 ];
 
+/// The full name of a bundle the paper names (paper §2.3.1 and its Figure 4: the cruciates
+/// as double bundles, the oblique and deep MCL each anterior and posterior, the capsule
+/// medial and lateral), `None` for a name it does not.
+pub fn ligament_full_name(name: &str) -> Option<&'static str> {
+    Some(match name {
+        "aACL" => "anterior bundle of the anterior cruciate ligament",
+        "pACL" => "posterior bundle of the anterior cruciate ligament",
+        "aPCL" => "anterior bundle of the posterior cruciate ligament",
+        "pPCL" => "posterior bundle of the posterior cruciate ligament",
+        "dMCLa" => "deep medial collateral ligament, anterior bundle",
+        "dMCLp" => "deep medial collateral ligament, posterior bundle",
+        "oMCLa" => "oblique medial collateral ligament, anterior bundle",
+        "oMCLp" => "oblique medial collateral ligament, posterior bundle",
+        "sMCL" => "superficial medial collateral ligament",
+        "LCL" => "lateral collateral ligament",
+        "ALL" => "anterolateral ligament",
+        "OPL" => "oblique popliteal ligament",
+        "APL" => "arcuate popliteal ligament",
+        "mCAP" => "medial capsule",
+        "lCAP" => "lateral capsule",
+        _ => return None,
+    })
+}
+
 /// The contact model the heatmap is computed with, at the pose shown, and its last result:
 /// every state — solved, interpolated between steps, or read from a simulation's CSV files,
 /// which carry no per-vertex fields — gets the fields of its own pose (both plates in well
@@ -84,8 +108,8 @@ pub const ARROW_STEP_DEG: f64 = 1.0;
 /// A finished run kept to compare the current one with.
 #[derive(Debug, Clone)]
 pub struct ReferenceRun {
-    /// What was solved: the scenario, with the ligaments taken out of (−) or put back into
-    /// (+) the mechanics by hand (`intact −aACL`).
+    /// What was solved: the scenario, with the ligaments taken out of or put back into the
+    /// mechanics by hand ([`super::run::knee_label`]: "intact + aACL removed").
     pub label: String,
     pub states: Vec<State>,
 }
@@ -370,9 +394,32 @@ impl ViewerState {
             .collect()
     }
 
-    /// `Some(visible)` when every member of `group` is alike, `None` when mixed or empty.
+    /// Whether ligament `i` is in the mechanics of the knee solved (not removed: a
+    /// rupture, by the scenario or by hand).
+    pub fn in_mechanics(&self, i: usize) -> bool {
+        self.model.file.ligaments.get(i).is_some_and(|l| l.enabled)
+    }
+
+    /// Whether ligament `i` is drawn: shown by its checkbox and in the mechanics.
+    pub fn ligament_shown(&self, i: usize) -> bool {
+        self.ligament_visible[i] && self.in_mechanics(i)
+    }
+
+    /// Whether any member of `group` is in the mechanics.
+    pub fn group_in_mechanics(&self, group: &LigamentGroup) -> bool {
+        self.group_members(group)
+            .into_iter()
+            .any(|i| self.in_mechanics(i))
+    }
+
+    /// `Some(visible)` when every member of `group` in the mechanics is alike, `None` when
+    /// mixed or none is in the mechanics.
     pub fn group_visible(&self, group: &LigamentGroup) -> Option<bool> {
-        let members = self.group_members(group);
+        let members: Vec<usize> = self
+            .group_members(group)
+            .into_iter()
+            .filter(|&i| self.in_mechanics(i))
+            .collect();
         let first = self.ligament_visible[*members.first()?];
         members
             .iter()
@@ -380,9 +427,13 @@ impl ViewerState {
             .then_some(first)
     }
 
+    /// Show or hide every member of `group` in the mechanics (a removed member keeps its
+    /// setting for when it is restored).
     pub fn set_group_visible(&mut self, group: &LigamentGroup, visible: bool) {
         for i in self.group_members(group) {
-            self.ligament_visible[i] = visible;
+            if self.in_mechanics(i) {
+                self.ligament_visible[i] = visible;
+            }
         }
     }
 
@@ -442,6 +493,16 @@ impl ViewerState {
         frame
     }
 
+    /// The top of the current heatmap quantity's scale, in its unit (`None` without a
+    /// heatmap).
+    pub fn heatmap_max(&self) -> Option<f32> {
+        match self.heatmap {
+            HeatmapQuantity::None => None,
+            HeatmapQuantity::Penetration => Some(self.heatmap_max_mm),
+            HeatmapQuantity::Pressure => Some(self.heatmap_max_mpa),
+        }
+    }
+
     /// The top of the current heatmap quantity's scale, with its unit (`None` without a
     /// heatmap).
     pub fn heatmap_max_mut(&mut self) -> Option<(&mut f32, &'static str)> {
@@ -457,11 +518,7 @@ impl ViewerState {
     /// top of its scale is 1 (the renderer maps 0..1 onto the colormap for cartilage,
     /// `Scene::from_model`); `None` without a heatmap or a contact model.
     pub fn heatmap_at(&self, poses: &BodyPoses) -> Option<[Vec<f32>; 2]> {
-        let top = match self.heatmap {
-            HeatmapQuantity::None => return None,
-            HeatmapQuantity::Penetration => self.heatmap_max_mm,
-            HeatmapQuantity::Pressure => self.heatmap_max_mpa,
-        };
+        let top = self.heatmap_max()?;
         let scale = 1.0 / top.max(1e-6);
         let mut guard = self.heatmap_fields.lock().ok()?;
         let fields = guard.as_mut()?;
@@ -481,7 +538,8 @@ impl ViewerState {
     }
 
     /// Hide the line segments of hidden ligaments (the renderer draws one line per path
-    /// segment, in model order).
+    /// segment, in model order; a ligament out of the mechanics is hidden already,
+    /// [`FrameState::posed`]).
     fn hide_ligaments(&self, frame: &mut FrameState) {
         let segments = self
             .model
@@ -491,7 +549,7 @@ impl ViewerState {
             .zip(&self.ligament_visible)
             .flat_map(|(l, &visible)| std::iter::repeat_n(visible, l.path.len().saturating_sub(1)));
         for (line, visible) in frame.ligaments.iter_mut().zip(segments) {
-            line.visible = visible;
+            line.visible &= visible;
         }
     }
 }

@@ -9,7 +9,10 @@ use std::io::Write as _;
 use super::state::ViewerState;
 use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
-use crate::render::Scene;
+use crate::export::overlay::{Legend, PANEL_ALPHA, PANEL_SRGB, TEXT_SRGB, format_value};
+use crate::export::render::{ColourScales, legends};
+use crate::render::scene::{MODEL_NOTE, TENSION_SCALE_MAX_N};
+use crate::render::{Colormap, Scene};
 
 /// Orbit per dragged point, radians.
 const ORBIT_RAD_PER_POINT: f32 = 0.01;
@@ -25,6 +28,8 @@ pub struct ViewPanel {
     /// Where the view was last drawn, points, and its size in pixels.
     rect: Option<egui::Rect>,
     size_px: [u32; 2],
+    /// Where each legend's colour bar was last painted (points), in [`legends`] order.
+    legend_bars: Vec<egui::Rect>,
 }
 
 impl ViewPanel {
@@ -37,6 +42,7 @@ impl ViewPanel {
             error: None,
             rect: None,
             size_px: [1280, 720],
+            legend_bars: Vec::new(),
         })
     }
 
@@ -53,6 +59,12 @@ impl ViewPanel {
     /// The view's size on screen, pixels (what an export of it renders).
     pub fn size_px(&self) -> [u32; 2] {
         self.size_px
+    }
+
+    /// Where each colour legend's bar was last painted (points): the heatmap's (when shown)
+    /// above the tension's.
+    pub fn legend_bars(&self) -> &[egui::Rect] {
+        &self.legend_bars
     }
 
     /// Frames the view has actually drawn (unchanged frames are not redrawn).
@@ -99,7 +111,11 @@ impl ViewPanel {
         let scale = if interactive { INTERACTIVE_SCALE } else { 1.0 };
         let frame = state.frame_state();
         match view.show(ui, rect, &frame, &state.camera(), scale) {
-            Ok(()) => self.error = None,
+            Ok(()) => {
+                self.error = None;
+                self.legend_bars = paint_legends(ui, rect, &view_legends(state));
+                paint_note(ui, rect);
+            }
             Err(e) => {
                 let message = format!("3D view: {e}");
                 if self.error.as_ref() != Some(&message) {
@@ -135,6 +151,134 @@ impl ViewPanel {
             }
         }
     }
+}
+
+/// The legends of what the view shows: the heatmap's scale (the slider's top) and the one
+/// tension scale ([`TENSION_SCALE_MAX_N`]), as on the exports ([`legends`]).
+fn view_legends(state: &ViewerState) -> Vec<Legend> {
+    let scales = ColourScales {
+        max_force_n: TENSION_SCALE_MAX_N,
+        max_heatmap: state.heatmap_max().unwrap_or(1.0),
+    };
+    let any_ligament = (0..state.ligament_visible.len()).any(|i| state.ligament_shown(i));
+    legends(state.heatmap, any_ligament, &scales)
+}
+
+/// Legend panel width, bar height and row height, points.
+const LEGEND_WIDTH: f32 = 180.0;
+const LEGEND_BAR_HEIGHT: f32 = 12.0;
+const LEGEND_ROW: f32 = 16.0;
+/// Segments of a painted colour bar: a 5 px step on a 160 px bar, each segment Colormap's
+/// colour at its centre.
+const LEGEND_SEGMENTS: usize = 32;
+/// Margin between the view's edge and its overlays, points.
+const OVERLAY_MARGIN: f32 = 8.0;
+
+fn color32([r, g, b]: [u8; 3]) -> egui::Color32 {
+    egui::Color32::from_rgb(r, g, b)
+}
+
+/// A small label in `rect`, from its left edge (its text is what the tests and screen
+/// readers find).
+fn overlay_label(ui: &mut egui::Ui, rect: egui::Rect, text: &str) {
+    overlay_label_aligned(
+        ui,
+        rect,
+        text,
+        egui::Layout::left_to_right(egui::Align::Center),
+    );
+}
+
+/// A small label in `rect`, laid out by `layout` (e.g. from its right edge).
+fn overlay_label_aligned(ui: &mut egui::Ui, rect: egui::Rect, text: &str, layout: egui::Layout) {
+    ui.scope_builder(egui::UiBuilder::new().max_rect(rect).layout(layout), |ui| {
+        ui.add(
+            egui::Label::new(egui::RichText::new(text).small().color(color32(TEXT_SRGB)))
+                .selectable(false)
+                .extend(),
+        );
+    });
+}
+
+/// Paint `legends` stacked upwards from the bottom-right corner of `view`, each on a
+/// translucent panel as on the exports (title, colour bar, its ends, the off-scale swatch);
+/// returns the bars' rectangles.
+fn paint_legends(ui: &mut egui::Ui, view: egui::Rect, legends: &[Legend]) -> Vec<egui::Rect> {
+    let painter = ui.painter().clone();
+    let [r, g, b] = PANEL_SRGB;
+    let panel_fill = egui::Color32::from_rgba_unmultiplied(r, g, b, (PANEL_ALPHA * 255.0) as u8);
+    let pad = 6.0;
+    let mut bottom = view.max.y - OVERLAY_MARGIN;
+    let mut bars = Vec::new();
+    for legend in legends.iter().rev() {
+        let rows = if legend.swatch.is_some() { 3.0 } else { 2.0 };
+        let height = rows * LEGEND_ROW + LEGEND_BAR_HEIGHT + 2.0 * pad;
+        let panel = egui::Rect::from_min_size(
+            egui::pos2(view.max.x - OVERLAY_MARGIN - LEGEND_WIDTH, bottom - height),
+            egui::vec2(LEGEND_WIDTH, height),
+        );
+        painter.rect_filled(panel, 0.0, panel_fill);
+        let left = panel.min.x + pad;
+        let inner_width = LEGEND_WIDTH - 2.0 * pad;
+        let row = |top: f32| {
+            egui::Rect::from_min_size(egui::pos2(left, top), egui::vec2(inner_width, LEGEND_ROW))
+        };
+        let mut top = panel.min.y + pad;
+        overlay_label(ui, row(top), &legend.title);
+        top += LEGEND_ROW;
+        let bar = egui::Rect::from_min_size(
+            egui::pos2(left, top),
+            egui::vec2(inner_width, LEGEND_BAR_HEIGHT),
+        );
+        let step = bar.width() / LEGEND_SEGMENTS as f32;
+        for k in 0..LEGEND_SEGMENTS {
+            let t = (k as f32 + 0.5) / LEGEND_SEGMENTS as f32;
+            let segment = egui::Rect::from_min_size(
+                egui::pos2(bar.min.x + k as f32 * step, bar.min.y),
+                egui::vec2(step, bar.height()),
+            );
+            painter.rect_filled(segment, 0.0, color32(Colormap::Turbo.srgb8(t)));
+        }
+        bars.push(bar);
+        top += LEGEND_BAR_HEIGHT;
+        let ends = row(top);
+        overlay_label(ui, ends, "0");
+        let max_label = format!("{} {}", format_value(legend.max), legend.unit);
+        overlay_label_aligned(
+            ui,
+            ends,
+            &max_label,
+            egui::Layout::right_to_left(egui::Align::Center),
+        );
+        top += LEGEND_ROW;
+        if let Some((label, color)) = legend.swatch {
+            let swatch = egui::Rect::from_min_size(
+                egui::pos2(left, top + 3.0),
+                egui::vec2(LEGEND_ROW - 6.0, LEGEND_ROW - 6.0),
+            );
+            painter.rect_filled(swatch, 0.0, color32(color));
+            let text = row(top).with_min_x(left + LEGEND_ROW);
+            overlay_label(ui, text, label);
+        }
+        bottom = panel.min.y - OVERLAY_MARGIN;
+    }
+    bars.reverse();
+    bars
+}
+
+/// The model's simplifications ([`MODEL_NOTE`]) along the bottom-left of `view`.
+fn paint_note(ui: &mut egui::Ui, view: egui::Rect) {
+    let rect = egui::Rect::from_min_max(
+        egui::pos2(
+            view.min.x + OVERLAY_MARGIN,
+            view.max.y - OVERLAY_MARGIN - LEGEND_ROW,
+        ),
+        egui::pos2(
+            view.max.x - 2.0 * OVERLAY_MARGIN - LEGEND_WIDTH,
+            view.max.y - OVERLAY_MARGIN,
+        ),
+    );
+    overlay_label(ui, rect, MODEL_NOTE);
 }
 
 /// The parts of `outer` around `inner` (which lies inside it): the full-width bands above
