@@ -229,6 +229,13 @@ struct ViewArgs {
     /// Flexion to show, degrees.
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     flexion: Option<f64>,
+    /// Computed state to show, numbered from 0 as the viewer's step slider (e.g. the
+    /// drawer's Lachman peak, which --flexion 30 cannot tell from its unloaded approach).
+    #[arg(long, value_name = "N", conflicts_with = "flexion")]
+    step: Option<usize>,
+    /// Camera preset: anterior, posterior, medial, lateral, superior or isometric.
+    #[arg(long, value_name = "PRESET")]
+    view: Option<kneesim::render::View>,
     /// Width of the --screenshot image, pixels.
     #[arg(long, default_value_t = 1280)]
     width: u32,
@@ -816,6 +823,8 @@ fn view(args: &ViewArgs) -> Result<()> {
         screenshot: args.screenshot.clone(),
         screenshot_after,
         flexion_deg: args.flexion,
+        step: args.step,
+        view: args.view,
         size_px: [args.width, args.height],
     };
     let inputs: Vec<&Path> = [&args.model, &args.simulated, &args.scenario]

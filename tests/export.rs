@@ -192,7 +192,7 @@ fn overlay_legends_carry_the_colormap_and_text_is_drawn() {
     let overlay = frame_overlay(&frames[1], &scales, &settings);
     assert_eq!(overlay.lines[0], "flexion 45.0°");
     // The rigid-flexion states are not equilibria, and the overlay says so.
-    assert_eq!(overlay.lines[1], "step 2/3 · flexing · not converged");
+    assert_eq!(overlay.lines[1], "step 1 of 0–2 · flexing · not converged");
     assert_eq!(overlay.legends[1].max, scales.max_force_n);
     let layout = overlay.draw(&mut bare.clone());
     for legend in &layout.legends {

@@ -727,6 +727,7 @@ fn golden_settings(view: View) -> RenderSettings {
         overlay: false,
         ligaments: true,
         heatmap: HeatmapQuantity::Penetration,
+        ..RenderSettings::default()
     }
 }
 

@@ -443,8 +443,8 @@ fn a_scenario_from_the_command_line_is_solved_after_the_intact_knee() {
     let mut app = ViewerApp::new(knee(), StateSource::Solver(drawer), Some(&rs), || {})
         .unwrap()
         .started(Start {
-            flexion_deg: None,
             then_scenario: Some(Scenario::AclDeficient),
+            ..Start::default()
         });
     app.wait_for_states();
     assert_eq!(*app.scenario(), Scenario::AclDeficient);
@@ -532,6 +532,113 @@ fn view_protocol_and_scenario_options() {
     }
     // A loaded simulation is fixed: no protocol or scenario beside it.
     let out = view(&["--simulated", ".", "--scenario", "acl.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+/// `kneesim view --step N --view PRESET --screenshot FILE`: the picture of any state from
+/// any preset. The drawer's step 25 is the Lachman test's anterior peak, which `--flexion 30`
+/// cannot reach (it shows the unloaded approach); the screenshot is the viewer's own picture
+/// at that step and preset, and a step the run does not have is a one-line error.
+#[test]
+fn view_step_and_preset_for_scripted_pictures() {
+    use kneesim::ui::Start;
+    let dir = tempfile::tempdir().unwrap();
+    let view = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_kneesim"))
+            .arg("view")
+            .args(args)
+            .current_dir(dir.path())
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .unwrap()
+    };
+    let args = [
+        "--protocol",
+        "drawer",
+        "--step",
+        "25",
+        "--view",
+        "medial",
+        "--width",
+        "1024",
+        "--height",
+        "640",
+        "--screenshot",
+        "lachman.png",
+    ];
+    let out = view(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let shot = image::open(dir.path().join("lachman.png"))
+        .unwrap()
+        .to_rgba8();
+    // The same start in the library: step 25, the medial preset, loaded anterior.
+    let drawer = ProtocolChoice::Clinical(ClinicalProtocol::Drawer);
+    let rs = render_state().unwrap();
+    let mut app = ViewerApp::new(knee(), StateSource::Solver(drawer), Some(&rs), || {})
+        .unwrap()
+        .started(Start {
+            step: Some(25),
+            view: Some(View::Medial),
+            ..Start::default()
+        });
+    let image = kneesim::ui::headless::screenshot(&mut app, &rs, 1024, 640).unwrap();
+    assert_eq!(app.state.step, Some(25));
+    assert_eq!(app.state.preset, View::Medial);
+    let shown = app.state.current().unwrap();
+    assert!((shown.flexion_deg() - 30.0).abs() < 1e-9);
+    assert!(
+        shown.load.force_n.norm() > 0.99 * DRAWER_FORCE_N,
+        "{:?}",
+        shown.load
+    );
+    let rect = app.scene_rect().unwrap();
+    let differing = count_changed(&shot, &image, rect);
+    assert!(
+        differing < 100,
+        "{differing} pixels of the 3D view differ from the viewer's step 25"
+    );
+    // Without --step, --flexion 30 is not the peak: another picture.
+    let out = view(&[
+        "--protocol",
+        "drawer",
+        "--flexion",
+        "30",
+        "--view",
+        "medial",
+        "--width",
+        "1024",
+        "--height",
+        "640",
+        "--screenshot",
+        "flexion.png",
+    ]);
+    assert!(out.status.success());
+    let at_flexion = image::open(dir.path().join("flexion.png"))
+        .unwrap()
+        .to_rgba8();
+    assert!(count_changed(&shot, &at_flexion, rect) > 1000);
+    // No such step: one line, exit 1, no picture.
+    let out = view(&[
+        "--protocol",
+        "drawer",
+        "--step",
+        "5000",
+        "--screenshot",
+        "x.png",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "{stderr}");
+    assert!(lines[0].contains("--step 5000"), "{stderr}");
+    assert!(!dir.path().join("x.png").exists());
+    // A preset the viewer does not have: clap's usage error.
+    let out = view(&["--view", "sideways", "--screenshot", "y.png"]);
     assert_eq!(out.status.code(), Some(2));
 }
 
@@ -1220,6 +1327,78 @@ fn export_buttons_write_their_files() {
     assert!(
         message.starts_with("CSV files: ") && !message.contains('\n'),
         "{message}"
+    );
+}
+
+/// Exports carry their context and the view's camera: `view3d.png` has the 3D view's
+/// legends (one tension scale, drawn with the colormap) and lines (flexion, what was solved,
+/// the model's note); the PNG sequence is seen by the 3D view's camera, so orbiting changes
+/// it (on main it kept the last preset's, and `view3d.png` had no overlay).
+#[test]
+fn exports_carry_context_and_the_current_camera() {
+    use kneesim::export::overlay::{Overlay, rgb};
+    let mut harness = viewer_of(short_flexion(20.0, 10.0), true);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exports");
+    harness.state_mut().files.export_dir = out.display().to_string();
+    harness.state_mut().state.set_flexion_deg(-0.0);
+    harness.run();
+    assert_eq!(harness.state().state.picture_lines(), ["flexion 0.0°"]);
+    harness.get_by_label("flexion 0.0°");
+    harness.state_mut().state.set_step(2);
+    harness.run();
+    assert_eq!(
+        harness.state().state.picture_lines(),
+        ["flexion 20.0°", "step 2 of 0–4 · flexing"]
+    );
+
+    harness.get_by_label("PNG of 3D view").click();
+    wait_for_task(&mut harness, "PNG of the 3D view");
+    let view = image::open(out.join(VIEW_PNG)).unwrap().to_rgba8();
+    let legends = harness.state().state.legends();
+    assert_eq!(legends.len(), 2);
+    assert_eq!(legends[1].max, kneesim::render::scene::TENSION_SCALE_MAX_N);
+    // The legends' layout depends only on the image size: drawn on a blank to find them.
+    let mut blank = image::RgbaImage::new(view.width(), view.height());
+    let layout = Overlay {
+        lines: Vec::new(),
+        legends,
+    }
+    .draw(&mut blank);
+    for legend in &layout.legends {
+        let bar = legend.bar;
+        for i in [0, bar.width / 2, bar.width - 1] {
+            let t = i as f32 / (bar.width - 1) as f32;
+            assert_eq!(
+                rgb(&view, bar.x + i, bar.y + bar.height / 2),
+                Colormap::Turbo.srgb8(t),
+                "legend column {i}"
+            );
+        }
+    }
+    // Text at the top left: near-white ink where the 3D view has none.
+    let ink = (0..300)
+        .flat_map(|x| (0..120).map(move |y| (x, y)))
+        .filter(|&(x, y)| rgb(&view, x, y).iter().all(|&c| c > 200))
+        .count();
+    assert!(ink > 200, "{ink} pixels of text at the top left");
+
+    let sequence = |harness: &mut Harness<'static, ViewerApp>| {
+        harness.get_by_label("PNG sequence").click();
+        wait_for_task(harness, "PNG sequence");
+        image::open(out.join(FRAMES_DIR).join("frame_00002.png"))
+            .unwrap()
+            .to_rgba8()
+    };
+    let before = sequence(&mut harness);
+    harness.state_mut().state.orbit.orbit(0.8, 0.3);
+    harness.run();
+    let after = sequence(&mut harness);
+    let whole = egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(1280.0, 720.0));
+    let changed = count_changed(&before, &after, whole);
+    assert!(
+        changed > 20_000,
+        "orbiting changed {changed} pixels of the exported frame"
     );
 }
 

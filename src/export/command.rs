@@ -104,6 +104,7 @@ pub fn run(
         overlay: !args.no_overlay,
         ligaments: !args.no_ligaments,
         heatmap: args.heatmap,
+        ..RenderSettings::default()
     };
     render_trajectory(&gpu, &model, &trajectory, &settings, &target, progress)
 }

@@ -6,9 +6,10 @@
 use std::borrow::Cow;
 use std::str::FromStr;
 
-use crate::model::KneeModel;
+use crate::model::{KneeModel, Side};
 use crate::protocol;
-use crate::state::{BodyPoses, ModelFrames, PlateFields};
+use crate::protocol::laxity::{ClinicalLoad, LoadAxis};
+use crate::state::{BodyPoses, ExternalLoad, ModelFrames, PlateFields};
 use crate::trajectory::Trajectory;
 use crate::{Error, Result, bail};
 
@@ -137,7 +138,8 @@ pub struct FrameContent {
     /// Protocol step (0-based).
     pub step: usize,
     pub flexion_deg: f64,
-    /// The protocol line of the overlay, e.g. `step 3/10 · flexing` (with `· not converged`
+    /// The protocol line of the overlay, e.g. `step 3 of 0–9 · flexing` (steps numbered from
+    /// 0 as in the viewer; with `· load: anterior 134.0 N` under a load, `· not converged`
     /// for a state the solver did not bring to equilibrium).
     pub caption: String,
     pub poses: BodyPoses,
@@ -203,10 +205,16 @@ pub fn frames_of(
             Ok(FrameContent {
                 step: state.step,
                 flexion_deg: state.flexion_deg(),
+                // Steps numbered from 0, as the viewer numbers them.
                 caption: format!(
-                    "step {}/{total} · {}{}",
-                    i + 1,
+                    "step {i} of 0–{} · {}{}{}",
+                    total - 1,
                     state.phase.name(),
+                    if state.load.is_zero() {
+                        String::new()
+                    } else {
+                        format!(" · load: {}", load_label(&state.load, trajectory.side))
+                    },
                     if state.converged {
                         ""
                     } else {
@@ -320,9 +328,52 @@ impl StatesArgs {
     }
 }
 
+/// An external load in clinical words, e.g. "anterior 67.0 N" or "valgus 5.00 N·m"
+/// ([`ClinicalLoad`]'s side-independent signs, the directions of [`LoadAxis::directions`]),
+/// "none" without load. Forces in N, moments in N·m (1 N·m = 1000 N·mm).
+pub fn load_label(load: &ExternalLoad, side: Side) -> String {
+    let clinical = ClinicalLoad::from_external(load, side);
+    let parts: Vec<String> = LoadAxis::ALL
+        .iter()
+        .filter_map(|axis| {
+            let value = axis.component(&clinical);
+            if value == 0.0 {
+                return None;
+            }
+            let direction = axis.directions()[usize::from(value < 0.0)];
+            Some(if axis.is_rotational() {
+                format!("{direction} {:.2} N·m", value.abs() / 1000.0)
+            } else {
+                format!("{direction} {:.1} N", value.abs())
+            })
+        })
+        .collect();
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+/// A flexion angle as the viewer and the exports print it, to 0.1°: "30.0°", and "0.0°"
+/// for a pose a hair short of full extension (no "-0.0°").
+pub fn flexion_label(flexion_deg: f64) -> String {
+    // Rounded first: −0.04° prints as 0.0°, not −0.0°; + 0.0 turns −0.0 into 0.0.
+    let tenths = (flexion_deg * 10.0).round() / 10.0 + 0.0;
+    format!("{tenths:.1}°")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn flexion_label_has_no_negative_zero() {
+        assert_eq!(flexion_label(-0.0), "0.0°");
+        assert_eq!(flexion_label(-0.04), "0.0°");
+        assert_eq!(flexion_label(-0.06), "-0.1°");
+        assert_eq!(flexion_label(29.96), "30.0°");
+    }
 
     #[test]
     fn sweeps_include_their_end_and_go_either_way() {

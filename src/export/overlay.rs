@@ -437,7 +437,7 @@ mod tests {
     fn overlay_puts_text_top_left_and_legends_bottom_right() {
         let mut image = blank(1280, 720);
         let overlay = Overlay {
-            lines: vec!["flexion 45.0°".into(), "step 10/91 · flexing".into()],
+            lines: vec!["flexion 45.0°".into(), "step 10 of 0–90 · flexing".into()],
             legends: vec![
                 Legend {
                     title: "penetration".into(),

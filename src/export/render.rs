@@ -5,11 +5,13 @@
 
 use image::RgbaImage;
 
-use super::content::{FrameContent, HeatmapQuantity, frames_of};
+use super::content::{FrameContent, HeatmapQuantity, flexion_label, frames_of};
 use super::frames::{SequenceReport, SequenceTarget, write_sequence};
 use super::overlay::{Legend, Overlay};
 use crate::model::KneeModel;
-use crate::render::scene::{NO_CONTACT_SRGB, SLACK_SRGB, TENSION_SCALE_MAX_N, Transform};
+use crate::render::scene::{
+    MODEL_NOTE, NO_CONTACT_SRGB, SLACK_SRGB, TENSION_SCALE_MAX_N, Transform,
+};
 use crate::render::{
     Antialiasing, Bounds, Camera, FrameState, GpuDevice, Material, Renderer, Scene, View,
 };
@@ -31,6 +33,12 @@ pub struct RenderSettings {
     pub ligaments: bool,
     /// What colours the tibial plates.
     pub heatmap: HeatmapQuantity,
+    /// The camera of every frame (the viewer's current one); `None`: `view`'s preset,
+    /// framing the whole sequence.
+    pub camera: Option<Camera>,
+    /// Overlay lines under each frame's flexion and step: what was solved (the protocol,
+    /// the knee's scenario), the same on every frame.
+    pub context: Vec<String>,
 }
 
 impl Default for RenderSettings {
@@ -43,6 +51,8 @@ impl Default for RenderSettings {
             overlay: true,
             ligaments: true,
             heatmap: HeatmapQuantity::Penetration,
+            camera: None,
+            context: Vec::new(),
         }
     }
 }
@@ -194,13 +204,13 @@ pub fn frame_overlay(
     settings: &RenderSettings,
 ) -> Overlay {
     let legends = legends(settings.heatmap, settings.ligaments, scales);
-    Overlay {
-        lines: vec![
-            format!("flexion {:.1}°", frame.flexion_deg),
-            frame.caption.clone(),
-        ],
-        legends,
-    }
+    let mut lines = vec![
+        format!("flexion {}", flexion_label(frame.flexion_deg)),
+        frame.caption.clone(),
+    ];
+    lines.extend(settings.context.iter().cloned());
+    lines.push(MODEL_NOTE.to_string());
+    Overlay { lines, legends }
 }
 
 /// A renderer for one model's export: the scene uploaded once, one camera for the sequence.
@@ -214,7 +224,8 @@ pub struct FrameRenderer {
 }
 
 impl FrameRenderer {
-    /// Upload the model and frame the camera on all of `frames`.
+    /// Upload the model and frame the camera on all of `frames` (or take the settings'
+    /// camera).
     pub fn new(
         gpu: &GpuDevice,
         model: &KneeModel,
@@ -230,7 +241,9 @@ impl FrameRenderer {
             .collect();
         let bounds = sequence_bounds(&scene, &states)
             .ok_or_else(|| Error::invalid("the model's meshes have no vertices"))?;
-        let camera = Camera::preset(settings.view, &bounds, scene.lateral);
+        let camera = settings
+            .camera
+            .unwrap_or_else(|| Camera::preset(settings.view, &bounds, scene.lateral));
         Ok(FrameRenderer {
             renderer: Renderer::with_antialiasing(gpu, &scene, settings.antialiasing)?,
             scene,

@@ -111,6 +111,12 @@ impl ViewerApp {
         if let Some(flexion) = start.flexion_deg {
             self = self.with_flexion_deg(flexion);
         }
+        if let Some(step) = start.step {
+            self.run.show_step(&mut self.state, step);
+        }
+        if let Some(view) = start.view {
+            self.state.set_view(view);
+        }
         if let Some(scenario) = start.then_scenario {
             self.protocol_menu.remember_scenario(&scenario);
             self.run.choose_after_run(&mut self.state, scenario);
@@ -391,6 +397,14 @@ fn export_input(
         camera: state.camera(),
         view_size_px,
         preset: state.preset,
+        lines: state.picture_lines(),
+        context: vec![format!(
+            "{} · {} · {} knee",
+            run.protocol_label(),
+            run.solved_label(),
+            state.model.file.side.name()
+        )],
+        legends: state.legends(),
         heatmap: state.heatmap,
         summary: serde_json::json!({
             "kneesim_version": env!("CARGO_PKG_VERSION"),

@@ -5,6 +5,7 @@
 use eframe::egui;
 
 use super::state::{HeatmapQuantity, ViewerState, load_label};
+use crate::export::content::flexion_label;
 use crate::render::View;
 
 /// The three rows of playback controls.
@@ -58,7 +59,7 @@ fn play_and_flexion_row(ui: &mut egui::Ui, state: &mut ViewerState) {
     if slider.changed() {
         state.set_flexion_deg(flexion);
     }
-    ui.label(format!("flexion {:.1}°", state.flexion_deg));
+    ui.label(format!("flexion {}", flexion_label(state.flexion_deg)));
 }
 
 /// Every computed state in order: a laxity test's load ramp at its fixed flexion.

@@ -17,10 +17,12 @@ use super::task::Task;
 use crate::analysis::compare;
 use crate::export::content::HeatmapQuantity;
 use crate::export::frames::SequenceTarget;
+use crate::export::overlay::{Legend, Overlay};
 use crate::export::render::{RenderSettings, render_trajectory};
 use crate::model::KneeModel;
 use crate::output::OUTPUT_MARKER;
 use crate::protocol::{RunStatistics, Simulation, laxity};
+use crate::render::scene::MODEL_NOTE;
 use crate::render::{Antialiasing, Camera, FrameState, GpuDevice, Renderer, Scene, View};
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
@@ -75,8 +77,15 @@ pub struct ExportInput {
     pub frame: FrameState,
     pub camera: Camera,
     pub view_size_px: [u32; 2],
-    /// The camera preset last picked: the sequence's view.
+    /// The camera preset last picked (the sequence's camera is `camera`).
     pub preset: View,
+    /// The 3D view's overlay lines now ([`super::ViewerState::picture_lines`]): flexion,
+    /// step, load.
+    pub lines: Vec<String>,
+    /// What was solved, on every exported picture: protocol, knee, side.
+    pub context: Vec<String>,
+    /// The 3D view's colour legends ([`super::ViewerState::legends`]).
+    pub legends: Vec<Legend>,
     /// The heatmap shown: the sequence's too (its scale fitted to the sequence, as
     /// `kneesim render` does, so that colours compare between frames).
     pub heatmap: HeatmapQuantity,
@@ -149,7 +158,15 @@ pub fn view_png(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> 
         let mut renderer =
             Renderer::with_antialiasing(input.gpu()?, &input.scene, VIEW_PNG_ANTIALIASING)?;
         let [width, height] = input.view_size_px;
-        let image = renderer.render(&input.frame, &input.camera, width, height)?;
+        let mut image = renderer.render(&input.frame, &input.camera, width, height)?;
+        let mut lines = input.lines.clone();
+        lines.extend(input.context.iter().cloned());
+        lines.push(MODEL_NOTE.to_string());
+        Overlay {
+            lines,
+            legends: input.legends.clone(),
+        }
+        .draw(&mut image);
         let file = input.dir.join(VIEW_PNG);
         save_png(&image, &file)?;
         progress(1, 1);
@@ -157,8 +174,9 @@ pub fn view_png(input: ExportInput, wake: impl Fn() + Send + Sync + 'static) -> 
     })
 }
 
-/// Every state as a PNG sequence `DIR/frames/frame_00000.png`, … with captions and legends,
-/// from the last camera preset, and with `movie` (an extension) also `DIR/knee.EXT`
+/// Every state as a PNG sequence `DIR/frames/frame_00000.png`, … (numbered from step 0, as
+/// the viewer numbers them) with captions, what was solved and legends, seen by the 3D
+/// view's camera, and with `movie` (an extension) also `DIR/knee.EXT`
 /// ([`render_trajectory`], as `kneesim render` does).
 pub fn sequence(
     input: ExportInput,
@@ -177,6 +195,8 @@ pub fn sequence(
             width: SEQUENCE_SIZE_PX[0],
             height: SEQUENCE_SIZE_PX[1],
             heatmap: input.heatmap,
+            camera: Some(input.camera),
+            context: input.context.clone(),
             ..RenderSettings::default()
         };
         let target = SequenceTarget {

@@ -44,6 +44,7 @@ pub use state::{HeatmapQuantity, LIGAMENT_GROUPS, LigamentGroup, ViewerState};
 pub use window::ScreenshotAfter;
 
 use crate::model::KneeModel;
+use crate::render::View;
 use crate::trajectory::Trajectory;
 use crate::{Error, Result};
 
@@ -63,6 +64,11 @@ pub struct ViewOptions {
     pub scenario: Option<PathBuf>,
     /// Flexion to show (degrees), once the states are in.
     pub flexion_deg: Option<f64>,
+    /// Computed state to show (numbered from 0, as the viewer's step slider), once the
+    /// states are in; an error for a screenshot when the run has no such step.
+    pub step: Option<usize>,
+    /// Camera preset to look from.
+    pub view: Option<View>,
     /// Size of the headless screenshot, pixels.
     pub size_px: [u32; 2],
 }
@@ -85,6 +91,8 @@ pub fn view(model: KneeModel, options: &ViewOptions) -> Result<()> {
     };
     let start = Start {
         flexion_deg: options.flexion_deg,
+        step: options.step,
+        view: options.view,
         then_scenario,
     };
     let model = Arc::new(model);
@@ -93,6 +101,17 @@ pub fn view(model: KneeModel, options: &ViewOptions) -> Result<()> {
     };
     let render_state = headless::render_state()?;
     let mut app = ViewerApp::new(model, source, Some(&render_state), || {})?.started(start);
+    app.wait_for_states();
+    if let Some(error) = &app.state.error {
+        return Err(Error::invalid(error.clone()));
+    }
+    let count = app.state.trajectory.states.len();
+    if let Some(step) = options.step.filter(|&s| s >= count) {
+        return Err(Error::invalid(format!(
+            "--step {step}: the run has {count} states, steps 0–{}",
+            count.saturating_sub(1)
+        )));
+    }
     let [width, height] = options.size_px;
     let image = headless::screenshot(&mut app, &render_state, width, height)?;
     save_png(&image, file)

@@ -18,6 +18,11 @@ use crate::model::KneeModel;
 pub struct Start {
     /// Flexion to show once the states are in, degrees.
     pub flexion_deg: Option<f64>,
+    /// Computed state to show once the states are in (numbered from 0, as the step slider),
+    /// over the flexion (`--step`).
+    pub step: Option<usize>,
+    /// Camera preset to look from (`--view`).
+    pub view: Option<crate::render::View>,
     /// A scenario solved once the first run (the intact knee) is in, which then stays faded
     /// behind it to compare with, as `kneesim simulate --scenario` runs the intact knee first.
     pub then_scenario: Option<Scenario>,
@@ -334,6 +339,16 @@ impl RunSource {
     fn return_after_solve(&mut self, state: &ViewerState, same_steps: bool) {
         self.initial_flexion_deg = Some(state.flexion_deg);
         self.initial_step = state.step.filter(|_| same_steps);
+    }
+
+    /// Show computed state `step` once every state has arrived (at once for a loaded
+    /// trajectory), and after a re-solve of the same protocol.
+    pub fn show_step(&mut self, state: &mut ViewerState, step: usize) {
+        if self.worker.is_some() {
+            self.initial_step = Some(step);
+        } else {
+            state.set_step(step);
+        }
     }
 
     /// Show `flexion_deg` once every state has arrived (at once for a loaded trajectory).

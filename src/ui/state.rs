@@ -7,13 +7,16 @@ use nalgebra::{Point3, Vector3};
 
 use super::source::{flexion_range_deg, state_at_flexion};
 use crate::Result;
-pub use crate::export::content::HeatmapQuantity;
+use crate::export::content::flexion_label;
+pub use crate::export::content::{HeatmapQuantity, load_label};
+use crate::export::overlay::Legend;
+use crate::export::render::{ColourScales, legends};
 use crate::mechanics::contact::{Compartment, DepthRate, PatchContact, TibiofemoralContact};
-use crate::model::{KneeModel, Side};
-use crate::protocol::laxity::{ClinicalLoad, LoadAxis};
+use crate::model::KneeModel;
+use crate::render::scene::TENSION_SCALE_MAX_N;
 use crate::render::{Bounds, Camera, FrameState, OrbitCamera, Scene, View};
 use crate::state::BodyPoses;
-use crate::state::{ExternalLoad, ModelFrames, State};
+use crate::state::{ModelFrames, State};
 use crate::trajectory::Trajectory;
 
 /// A named group of ligament bundles with one checkbox (paper §2.3.1's fifteen bundles).
@@ -493,6 +496,38 @@ impl ViewerState {
         frame
     }
 
+    /// The colour legends of what the 3D view shows: the heatmap's scale (the slider's top)
+    /// and, with any ligament drawn, the one tension scale ([`TENSION_SCALE_MAX_N`]), as
+    /// on the exports ([`legends`]).
+    pub fn legends(&self) -> Vec<Legend> {
+        let scales = ColourScales {
+            max_force_n: TENSION_SCALE_MAX_N,
+            max_heatmap: self.heatmap_max().unwrap_or(1.0),
+        };
+        let any_ligament = (0..self.ligament_visible.len()).any(|i| self.ligament_shown(i));
+        legends(self.heatmap, any_ligament, &scales)
+    }
+
+    /// The overlay lines of a picture of the state shown: its flexion and, at a computed
+    /// step, the step (numbered from 0) with its phase, and the load when there is one.
+    pub fn picture_lines(&self) -> Vec<String> {
+        let mut lines = vec![format!("flexion {}", flexion_label(self.flexion_deg))];
+        let shown = self
+            .step
+            .and_then(|i| self.trajectory.states.get(i).map(|s| (i, s)));
+        if let Some((i, s)) = shown {
+            let last = self.trajectory.states.len() - 1;
+            lines.push(format!("step {i} of 0–{last} · {}", s.phase.name()));
+        }
+        if let Some(state) = self.current().filter(|s| !s.load.is_zero()) {
+            lines.push(format!(
+                "load: {}",
+                load_label(&state.load, self.model.file.side)
+            ));
+        }
+        lines
+    }
+
     /// The top of the current heatmap quantity's scale, in its unit (`None` without a
     /// heatmap).
     pub fn heatmap_max(&self) -> Option<f32> {
@@ -551,32 +586,5 @@ impl ViewerState {
         for (line, visible) in frame.ligaments.iter_mut().zip(segments) {
             line.visible &= visible;
         }
-    }
-}
-
-/// An external load in clinical words, e.g. "anterior 67.0 N" or "valgus 5.00 N·m"
-/// ([`ClinicalLoad`]'s side-independent signs, the directions of [`LoadAxis::directions`]),
-/// "none" without load. Forces in N, moments in N·m (1 N·m = 1000 N·mm).
-pub fn load_label(load: &ExternalLoad, side: Side) -> String {
-    let clinical = ClinicalLoad::from_external(load, side);
-    let parts: Vec<String> = LoadAxis::ALL
-        .iter()
-        .filter_map(|axis| {
-            let value = axis.component(&clinical);
-            if value == 0.0 {
-                return None;
-            }
-            let direction = axis.directions()[usize::from(value < 0.0)];
-            Some(if axis.is_rotational() {
-                format!("{direction} {:.2} N·m", value.abs() / 1000.0)
-            } else {
-                format!("{direction} {:.1} N", value.abs())
-            })
-        })
-        .collect();
-    if parts.is_empty() {
-        "none".into()
-    } else {
-        parts.join(", ")
     }
 }

@@ -10,8 +10,7 @@ use super::state::ViewerState;
 use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
 use crate::export::overlay::{Legend, PANEL_ALPHA, PANEL_SRGB, TEXT_SRGB, format_value};
-use crate::export::render::{ColourScales, legends};
-use crate::render::scene::{MODEL_NOTE, TENSION_SCALE_MAX_N};
+use crate::render::scene::MODEL_NOTE;
 use crate::render::{Colormap, Scene};
 
 /// Orbit per dragged point, radians.
@@ -113,7 +112,7 @@ impl ViewPanel {
         match view.show(ui, rect, &frame, &state.camera(), scale) {
             Ok(()) => {
                 self.error = None;
-                self.legend_bars = paint_legends(ui, rect, &view_legends(state));
+                self.legend_bars = paint_legends(ui, rect, &state.legends());
                 paint_note(ui, rect);
             }
             Err(e) => {
@@ -151,17 +150,6 @@ impl ViewPanel {
             }
         }
     }
-}
-
-/// The legends of what the view shows: the heatmap's scale (the slider's top) and the one
-/// tension scale ([`TENSION_SCALE_MAX_N`]), as on the exports ([`legends`]).
-fn view_legends(state: &ViewerState) -> Vec<Legend> {
-    let scales = ColourScales {
-        max_force_n: TENSION_SCALE_MAX_N,
-        max_heatmap: state.heatmap_max().unwrap_or(1.0),
-    };
-    let any_ligament = (0..state.ligament_visible.len()).any(|i| state.ligament_shown(i));
-    legends(state.heatmap, any_ligament, &scales)
 }
 
 /// Legend panel width, bar height and row height, points.
