@@ -184,6 +184,72 @@ fn unchecking_aacl_hides_its_line() {
     assert!(state.ligament_visible[state.ligament_index("pACL").unwrap()]);
 }
 
+/// Hovering names things: a ligament in the 3D view (ray-picked on its drawn line) shows
+/// its full name, force, strain and length; a bone its name; a list row its full name.
+#[test]
+fn hovering_names_ligaments_and_structures() {
+    use kneesim::ui::pick::Picked;
+    let mut harness = viewer();
+    harness.state_mut().state.set_flexion_deg(20.0);
+    harness.state_mut().state.set_view(View::Posterior);
+    harness.run();
+    let app = harness.state();
+    let aacl = app.state.ligament_index("aACL").unwrap();
+    let sample = app.state.current().unwrap().ligaments[aacl];
+    let scene = Scene::from_model(&knee());
+    let color = Colormap::Turbo.srgb8((sample.force_n as f32 / scene.max_force_n).min(1.0));
+    let rect = knee_rect(app);
+    let image = harness.render().unwrap();
+    // A pixel of aACL's line, away from its edges: its neighbours are aACL's colour too.
+    let near = |x: u32, y: u32| {
+        let p = image.get_pixel(x, y).0;
+        (0..3).all(|c| p[c].abs_diff(color[c]) <= 3)
+    };
+    let (x, y) = (rect.min.y as u32 + 2..rect.max.y as u32 - 2)
+        .flat_map(|y| (rect.min.x as u32 + 2..rect.max.x as u32 - 2).map(move |x| (x, y)))
+        .find(|&(x, y)| near(x, y) && near(x + 2, y) && near(x - 2, y) && near(x, y + 2))
+        .expect("no pixel of aACL's line");
+    let at = egui::pos2(x as f32 + 0.5, y as f32 + 0.5);
+    harness.event(egui::Event::PointerMoved(at));
+    for _ in 0..30 {
+        harness.step();
+    }
+    assert_eq!(harness.state().hovered(), Some(Picked::Ligament(aacl)));
+    let readout = format!(
+        "aACL: anterior bundle of the anterior cruciate ligament\n{:.1} N · strain {:.1} % · \
+         length {:.1} mm",
+        sample.force_n,
+        100.0 * sample.strain,
+        sample.length_mm
+    );
+    harness.get_by_label(&readout);
+    // The femur, high in the view.
+    let femur = scene.mesh_index("femur").unwrap();
+    let top = (rect.min.y as u32..rect.max.y as u32)
+        .find(|&y| {
+            let p = image.get_pixel(rect.center().x as u32, y).0;
+            p[0] > 100 && p[0] > p[2] + 20
+        })
+        .expect("no bone in the view's middle column");
+    let on_bone = egui::pos2(rect.center().x, top as f32 + 15.0);
+    harness.event(egui::Event::PointerMoved(on_bone));
+    for _ in 0..30 {
+        harness.step();
+    }
+    assert_eq!(harness.state().hovered(), Some(Picked::Structure(femur)));
+    harness.get_by_label("femur");
+    // The background names nothing.
+    harness.event(egui::Event::PointerMoved(rect.min + egui::vec2(5.0, 5.0)));
+    harness.run();
+    assert_eq!(harness.state().hovered(), None);
+    // The list's rows: the full name on hover.
+    harness.get_by_label("pPCL").hover();
+    for _ in 0..30 {
+        harness.step();
+    }
+    harness.get_by_label_contains("posterior bundle of the posterior cruciate ligament");
+}
+
 #[test]
 fn removing_aacl_from_mechanics_recomputes_without_it() {
     let mut harness = viewer();

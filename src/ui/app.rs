@@ -185,6 +185,11 @@ impl ViewerApp {
         self.view.rect()
     }
 
+    /// What the pointer was last over in the 3D view (a ligament, a structure).
+    pub fn hovered(&self) -> Option<super::pick::Picked> {
+        self.view.hovered()
+    }
+
     /// Where the 3D view's colour legends' bars were last painted (points).
     pub fn legend_bars(&self) -> &[egui::Rect] {
         self.view.legend_bars()

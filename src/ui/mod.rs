@@ -18,6 +18,7 @@ pub mod headless;
 pub mod ligaments;
 pub mod live;
 pub mod open;
+pub mod pick;
 pub mod plot_series;
 pub mod plots;
 pub mod png;

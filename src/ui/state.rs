@@ -5,6 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use nalgebra::{Point3, Vector3};
 
+use super::pick::Picked;
 use super::source::{flexion_range_deg, state_at_flexion};
 use crate::Result;
 use crate::export::content::flexion_label;
@@ -572,19 +573,49 @@ impl ViewerState {
         }))
     }
 
-    /// Hide the line segments of hidden ligaments (the renderer draws one line per path
-    /// segment, in model order; a ligament out of the mechanics is hidden already,
-    /// [`FrameState::posed`]).
-    fn hide_ligaments(&self, frame: &mut FrameState) {
-        let segments = self
-            .model
+    /// The ligament of each line of [`ViewerState::frame_state`] (the renderer draws one
+    /// line per path segment, in model order).
+    pub fn line_owners(&self) -> Vec<usize> {
+        self.model
             .file
             .ligaments
             .iter()
-            .zip(&self.ligament_visible)
-            .flat_map(|(l, &visible)| std::iter::repeat_n(visible, l.path.len().saturating_sub(1)));
-        for (line, visible) in frame.ligaments.iter_mut().zip(segments) {
-            line.visible &= visible;
+            .enumerate()
+            .flat_map(|(i, l)| std::iter::repeat_n(i, l.path.len().saturating_sub(1)))
+            .collect()
+    }
+
+    /// Hide the line segments of hidden ligaments (a ligament out of the mechanics is
+    /// hidden already, [`FrameState::posed`]).
+    fn hide_ligaments(&self, frame: &mut FrameState) {
+        for (line, i) in frame.ligaments.iter_mut().zip(self.line_owners()) {
+            line.visible &= self.ligament_visible[i];
+        }
+    }
+
+    /// What the 3D view says of the ligament or structure under the pointer: its full name
+    /// and, for a ligament, its force, strain and length now.
+    pub fn picked_text(&self, picked: Picked, scene: &Scene) -> String {
+        match picked {
+            Picked::Ligament(i) => {
+                let name = &self.trajectory.ligaments[i];
+                let full = ligament_full_name(name).unwrap_or(name.as_str());
+                let sample = self.current().and_then(|s| s.ligaments.get(i).copied());
+                match sample {
+                    Some(l) => format!(
+                        "{name}: {full}\n{:.1} N · strain {:.1} % · length {:.1} mm",
+                        l.force_n,
+                        100.0 * l.strain,
+                        l.length_mm
+                    ),
+                    None => format!("{name}: {full}"),
+                }
+            }
+            Picked::Structure(m) => scene
+                .meshes
+                .get(m)
+                .map(|mesh| mesh.name.replace('_', " "))
+                .unwrap_or_default(),
         }
     }
 }

@@ -2,16 +2,19 @@
 //! panels leave, orbited by dragging and zoomed by scrolling; and the panels' opaque
 //! background around it ([`view3d`](super::view3d) says why).
 
+use std::sync::Arc;
+
 use eframe::egui;
 use eframe::egui_wgpu::RenderState;
 use std::io::Write as _;
 
+use super::pick::{Picked, pick};
 use super::state::ViewerState;
 use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
 use crate::export::overlay::{Legend, PANEL_ALPHA, PANEL_SRGB, TEXT_SRGB, format_value};
 use crate::render::scene::MODEL_NOTE;
-use crate::render::{Colormap, Scene};
+use crate::render::{Camera, Colormap, FrameState, Scene};
 
 /// Orbit per dragged point, radians.
 const ORBIT_RAD_PER_POINT: f32 = 0.01;
@@ -27,17 +30,24 @@ pub struct ViewPanel {
     /// Where the view was last drawn, points, and its size in pixels.
     rect: Option<egui::Rect>,
     size_px: [u32; 2],
-    /// Where each legend's colour bar was last painted (points), in [`legends`] order.
+    /// Where each legend's colour bar was last painted (points), heatmap's first.
     legend_bars: Vec<egui::Rect>,
+    /// The scene drawn, for picking what is under the pointer.
+    scene: Arc<Scene>,
+    /// The last pick: where the pointer was (points in the view), what was seen and what
+    /// lay there (picked again only when one of them changes).
+    hovered: Option<(egui::Pos2, Camera, FrameState, Option<Picked>)>,
 }
 
 impl ViewPanel {
     /// `scene` uploaded to `render_state`'s device (`None`: no 3D view).
-    pub fn new(render_state: Option<&RenderState>, scene: &Scene) -> Result<ViewPanel> {
+    pub fn new(render_state: Option<&RenderState>, scene: &Arc<Scene>) -> Result<ViewPanel> {
         Ok(ViewPanel {
             view: render_state
                 .map(|rs| SceneView::new(rs, scene))
                 .transpose()?,
+            scene: scene.clone(),
+            hovered: None,
             error: None,
             rect: None,
             size_px: [1280, 720],
@@ -64,6 +74,11 @@ impl ViewPanel {
     /// above the tension's.
     pub fn legend_bars(&self) -> &[egui::Rect] {
         &self.legend_bars
+    }
+
+    /// What the pointer was last over in the view.
+    pub fn hovered(&self) -> Option<Picked> {
+        self.hovered.as_ref().and_then(|(_, _, _, picked)| *picked)
     }
 
     /// Frames the view has actually drawn (unchanged frames are not redrawn).
@@ -101,15 +116,33 @@ impl ViewPanel {
                 state.orbit.zoom((1.0 + ZOOM_PER_POINT).powf(-scroll));
             }
         }
-        let Some(view) = &mut self.view else {
+        if self.view.is_none() {
             ui.put(rect, egui::Label::new("no GPU adapter: no 3D view"));
             return;
-        };
+        }
         // Dragging (the slider, the view) or playing: a quarter of the pixels (view3d).
         let interactive = state.playback.playing || ui.input(|i| i.pointer.any_down());
         let scale = if interactive { INTERACTIVE_SCALE } else { 1.0 };
         let frame = state.frame_state();
-        match view.show(ui, rect, &frame, &state.camera(), scale) {
+        let camera = state.camera();
+        // Hovering (not dragging) names what is under the pointer.
+        let pointer = response
+            .hover_pos()
+            .filter(|_| !ui.input(|i| i.pointer.any_down()));
+        match pointer.and_then(|p| self.pick(state, &frame, &camera, rect, p)) {
+            Some(picked) => {
+                let text = state.picked_text(picked, &self.scene);
+                response.on_hover_ui_at_pointer(|ui| {
+                    ui.label(text);
+                });
+            }
+            None if pointer.is_none() => self.hovered = None,
+            None => {}
+        }
+        let Some(view) = &mut self.view else {
+            return;
+        };
+        match view.show(ui, rect, &frame, &camera, scale) {
             Ok(()) => {
                 self.error = None;
                 self.legend_bars = paint_legends(ui, rect, &state.legends());
@@ -149,6 +182,38 @@ impl ViewPanel {
                 background.set(slot, view.fill(rect, fill));
             }
         }
+    }
+}
+
+impl ViewPanel {
+    /// What lies under `pointer` (points) in the view `rect` showing `frame` seen by
+    /// `camera`, picked again only when the pointer, the camera or the frame changed.
+    fn pick(
+        &mut self,
+        state: &ViewerState,
+        frame: &FrameState,
+        camera: &Camera,
+        rect: egui::Rect,
+        pointer: egui::Pos2,
+    ) -> Option<Picked> {
+        let at = (pointer - rect.min).to_pos2();
+        if let Some((p, c, f, picked)) = &self.hovered
+            && *p == at
+            && c == camera
+            && f == frame
+        {
+            return *picked;
+        }
+        let picked = pick(
+            &self.scene,
+            frame,
+            &state.line_owners(),
+            camera,
+            [rect.width(), rect.height()],
+            [at.x, at.y],
+        );
+        self.hovered = Some((at, *camera, frame.clone(), picked));
+        picked
     }
 }
 
