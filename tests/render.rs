@@ -83,9 +83,13 @@ fn near(p: &Rgba<u8>, c: [u8; 3], tolerance: u8) -> bool {
 }
 
 /// Lit ivory at any shading: warm (r ≥ g ≥ b), not saturated, not dark.
+/// A lit bone pixel: a light, quiet tint of any hue (the four bone tints,
+/// `BONE_TINTS_SRGB`), neither the cartilage's saturated blue nor a neutral grey (slack
+/// ligaments, no contact).
 fn is_bone(p: &Rgba<u8>) -> bool {
     let [r, g, b] = [p[0], p[1], p[2]].map(i32::from);
-    r > 60 && r >= g && g >= b && r - b < r / 3 && b > r / 2
+    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+    max > 60 && max - min >= 4 && 100 * (max - min) < 35 * max
 }
 
 /// Pixel position of a world point as `camera` sees it in a `W`×`H` image.

@@ -250,6 +250,44 @@ fn hovering_names_ligaments_and_structures() {
     harness.get_by_label_contains("posterior bundle of the posterior cruciate ligament");
 }
 
+/// The 3D view says which knee and which way it faces: a "RIGHT knee" badge and an
+/// orientation marker whose arms follow the camera (from anterior, a right knee's lateral
+/// side is on the screen's left; from lateral, anterior is on the right).
+#[test]
+fn side_badge_and_orientation_marker_follow_the_camera() {
+    let mut harness = viewer();
+    harness.run();
+    harness.get_by_label("RIGHT knee");
+    let arm = |app: &ViewerApp, letter: &str| {
+        app.state
+            .orientation_marker()
+            .into_iter()
+            .find(|(l, _)| *l == letter)
+            .unwrap()
+            .1
+    };
+    let app = harness.state();
+    assert!(arm(app, "L")[0] < -0.99 && arm(app, "M")[0] > 0.99);
+    assert!(arm(app, "S")[1] < -0.99, "superior is up");
+    assert!(arm(app, "A")[0].hypot(arm(app, "A")[1]) < 0.01);
+    // The lateral arm is drawn: light pixels along it, left of the marker's centre.
+    let rect = app.scene_rect().unwrap();
+    let image = harness.render().unwrap();
+    let centre = rect.min + egui::vec2(44.0, 72.0);
+    let lit = (6..18)
+        .filter(|dx| {
+            let p = image
+                .get_pixel((centre.x - *dx as f32) as u32, centre.y as u32)
+                .0;
+            p[..3].iter().all(|&c| c > 150)
+        })
+        .count();
+    assert!(lit >= 8, "{lit} lit pixels on the lateral arm");
+    harness.get_by_label("4 lateral").click();
+    harness.run();
+    assert!(arm(harness.state(), "A")[0] > 0.99, "anterior is right");
+}
+
 #[test]
 fn removing_aacl_from_mechanics_recomputes_without_it() {
     let mut harness = viewer();

@@ -11,9 +11,9 @@ use nalgebra::{Matrix4, Point3, Vector3};
 use super::scene::{Bounds, Scene};
 
 /// Anterior direction in the LPS world.
-const ANTERIOR: [f32; 3] = [0.0, -1.0, 0.0];
+pub const ANTERIOR: [f32; 3] = [0.0, -1.0, 0.0];
 /// Superior direction in the LPS world.
-const SUPERIOR: [f32; 3] = [0.0, 0.0, 1.0];
+pub const SUPERIOR: [f32; 3] = [0.0, 0.0, 1.0];
 
 /// A view direction named as a clinician names it: where the camera stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -6,7 +6,7 @@ use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
 
 use super::colormap::srgb8_to_linear;
-use super::scene::{BONE_SRGB, CARTILAGE_SRGB, FrameState, IDENTITY, Material, Scene, SceneMesh};
+use super::scene::{CARTILAGE_SRGB, FrameState, IDENTITY, Material, Scene, SceneMesh, bone_srgb};
 use crate::{Error, Result};
 
 /// `MeshUniform` in shaders/mesh.wgsl, the same size ([`MESH_UNIFORM_SIZE_BYTES`], checked by
@@ -181,7 +181,7 @@ fn upload(
         return Ok(None);
     }
     let (color, scalar_params, scalars) = match &mesh.material {
-        Material::Bone => (BONE_SRGB, [0.0; 4], vec![0.0; n]),
+        Material::Bone => (bone_srgb(&mesh.name), [0.0; 4], vec![0.0; n]),
         Material::Cartilage { scalar, scalar_max } => {
             let inverse_max = 1.0 / scalar_max.max(f32::MIN_POSITIVE);
             match scalar {

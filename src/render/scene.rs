@@ -129,8 +129,26 @@ pub struct Scene {
     pub lateral: [f32; 3],
 }
 
-/// Ivory bone colour, 8-bit sRGB.
+/// Ivory bone colour, 8-bit sRGB: a bone the scene does not name.
 pub const BONE_SRGB: [u8; 3] = [232, 222, 196];
+/// One tint per bone, 8-bit sRGB, so that the femur, tibia, fibula and patella are told
+/// apart where they meet: ivory, sage, blue-grey and peach, every pair ΔE*ab ≥ 13 (a clear
+/// but quiet difference: still bone-coloured), each ≥ 31 from the cartilage's blue and the
+/// no-contact grey.
+pub const BONE_TINTS_SRGB: [(&str, [u8; 3]); 4] = [
+    ("femur", [236, 224, 194]),
+    ("tibia", [200, 222, 200]),
+    ("fibula", [198, 208, 226]),
+    ("patella", [244, 202, 178]),
+];
+
+/// The colour of a bone mesh called `name` ([`BONE_TINTS_SRGB`], else [`BONE_SRGB`]).
+pub fn bone_srgb(name: &str) -> [u8; 3] {
+    BONE_TINTS_SRGB
+        .iter()
+        .find(|(bone, _)| *bone == name)
+        .map_or(BONE_SRGB, |(_, c)| *c)
+}
 /// Bluish cartilage colour, 8-bit sRGB.
 pub const CARTILAGE_SRGB: [u8; 3] = [110, 150, 215];
 /// Slack ligament colour, 8-bit sRGB: neutral grey.
@@ -200,8 +218,8 @@ pub fn display_mesh(structure: Structure, mesh: &TriMesh) -> std::borrow::Cow<'_
 }
 
 impl Scene {
-    /// The scene of a knee model at its MRI pose: every structure's mesh, bones ivory,
-    /// cartilage and menisci bluish, each on its rigid body ([`bodies`]); a large thin
+    /// The scene of a knee model at its MRI pose: every structure's mesh, each bone its
+    /// tint ([`bone_srgb`]), cartilage and menisci bluish, each on its rigid body ([`bodies`]); a large thin
     /// structure that carries no heatmap drawn at [`DISPLAY_EDGE_MM`] ([`display_mesh`]).
     pub fn from_model(model: &KneeModel) -> Scene {
         use rayon::prelude::*;
@@ -369,6 +387,21 @@ mod tests {
         // Translation in the last column; x maps to y.
         assert_eq!(m[3][..3], [1.0, 2.0, 3.0]);
         assert!((m[0][1] - 1.0).abs() < 1e-6 && m[0][0].abs() < 1e-6);
+    }
+
+    #[test]
+    fn each_bone_has_its_own_tint() {
+        use crate::render::colormap::delta_e76;
+        for (i, (a, ca)) in BONE_TINTS_SRGB.iter().enumerate() {
+            assert_eq!(bone_srgb(a), *ca);
+            for (b, cb) in &BONE_TINTS_SRGB[i + 1..] {
+                assert!(delta_e76(*ca, *cb) >= 13.0, "{a} and {b}");
+            }
+            for other in [CARTILAGE_SRGB, NO_CONTACT_SRGB] {
+                assert!(delta_e76(*ca, other) >= 31.0, "{a} and {other:?}");
+            }
+        }
+        assert_eq!(bone_srgb("sesamoid"), BONE_SRGB);
     }
 
     #[test]

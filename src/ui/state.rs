@@ -14,6 +14,7 @@ use crate::export::overlay::Legend;
 use crate::export::render::{ColourScales, legends};
 use crate::mechanics::contact::{Compartment, DepthRate, PatchContact, TibiofemoralContact};
 use crate::model::KneeModel;
+use crate::render::camera::{ANTERIOR, SUPERIOR};
 use crate::render::scene::TENSION_SCALE_MAX_N;
 use crate::render::{Bounds, Camera, FrameState, OrbitCamera, Scene, View};
 use crate::state::BodyPoses;
@@ -473,6 +474,33 @@ impl ViewerState {
 
     pub fn camera(&self) -> Camera {
         self.orbit.camera()
+    }
+
+    /// The side badge of the 3D view: "RIGHT knee" or "LEFT knee".
+    pub fn side_badge(&self) -> String {
+        format!("{} knee", self.model.file.side.name().to_uppercase())
+    }
+
+    /// The orientation marker: where anterior, posterior, medial, lateral, superior and
+    /// inferior point on screen with the current camera, as (letter, [x right, y down]); a
+    /// direction in the image plane has length 1, one along the line of sight 0.
+    pub fn orientation_marker(&self) -> [(&'static str, [f32; 2]); 6] {
+        let camera = self.camera();
+        let forward = (Vector3::from(camera.target) - Vector3::from(camera.eye)).normalize();
+        let right = forward.cross(&Vector3::from(camera.up)).normalize();
+        let up = right.cross(&forward);
+        let anterior = Vector3::from(ANTERIOR);
+        let superior = Vector3::from(SUPERIOR);
+        let lateral = Vector3::from(self.lateral);
+        let on_screen = |d: Vector3<f32>| [d.dot(&right), -d.dot(&up)];
+        [
+            ("A", on_screen(anterior)),
+            ("P", on_screen(-anterior)),
+            ("M", on_screen(-lateral)),
+            ("L", on_screen(lateral)),
+            ("S", on_screen(superior)),
+            ("I", on_screen(-superior)),
+        ]
     }
 
     /// What the renderer draws now: the bodies at the current pose, each visible ligament

@@ -147,6 +147,7 @@ impl ViewPanel {
                 self.error = None;
                 self.legend_bars = paint_legends(ui, rect, &state.legends());
                 paint_note(ui, rect);
+                paint_orientation(ui, rect, state);
             }
             Err(e) => {
                 let message = format!("3D view: {e}");
@@ -317,6 +318,54 @@ fn paint_legends(ui: &mut egui::Ui, view: egui::Rect, legends: &[Legend]) -> Vec
     }
     bars.reverse();
     bars
+}
+
+/// Length of the orientation marker's arms, points, and where its centre sits from the
+/// view's top-left corner.
+const MARKER_ARM: f32 = 22.0;
+const MARKER_CENTRE: egui::Vec2 = egui::vec2(44.0, 72.0);
+
+/// The side badge ("RIGHT knee") at the top-left of `view`, and below it the orientation
+/// marker: an arm towards each anatomical direction on screen, lettered A, P, M, L, S, I
+/// (a direction along the line of sight has no arm).
+fn paint_orientation(ui: &mut egui::Ui, view: egui::Rect, state: &ViewerState) {
+    let badge = egui::Rect::from_min_size(
+        view.min + egui::vec2(OVERLAY_MARGIN, OVERLAY_MARGIN),
+        egui::vec2(160.0, 22.0),
+    );
+    ui.scope_builder(
+        egui::UiBuilder::new()
+            .max_rect(badge)
+            .layout(egui::Layout::left_to_right(egui::Align::Center)),
+        |ui| {
+            ui.add(
+                egui::Label::new(
+                    egui::RichText::new(state.side_badge())
+                        .strong()
+                        .size(16.0)
+                        .color(color32(TEXT_SRGB)),
+                )
+                .selectable(false),
+            );
+        },
+    );
+    let painter = ui.painter();
+    let centre = view.min + MARKER_CENTRE;
+    let stroke = egui::Stroke::new(1.5, color32(TEXT_SRGB));
+    for (letter, [x, y]) in state.orientation_marker() {
+        let arm = egui::vec2(x, y);
+        if arm.length() < 0.3 {
+            continue;
+        }
+        painter.line_segment([centre, centre + MARKER_ARM * arm], stroke);
+        painter.text(
+            centre + (MARKER_ARM + 8.0) * arm,
+            egui::Align2::CENTER_CENTER,
+            letter,
+            egui::FontId::proportional(12.0),
+            color32(TEXT_SRGB),
+        );
+    }
 }
 
 /// The model's simplifications ([`MODEL_NOTE`]) along the bottom-left of `view`.
