@@ -417,6 +417,34 @@ fn play_advances_and_space_pauses() {
     assert_eq!(harness.state().state.flexion_deg, paused);
 }
 
+/// Every arrow press is a step, however many arrive in one frame (a fast typist, a key
+/// held down and repeating): on main one frame took one step whatever the count. egui_kittest
+/// runs a frame per queued event, so the presses go through the headless UI, all in one
+/// frame.
+#[test]
+fn no_arrow_press_is_dropped() {
+    use kneesim::ui::headless::HeadlessUi;
+    let rs = render_state().unwrap();
+    let mut app = ViewerApp::with_all_states(knee(), StateSource::prescribed(), Some(&rs)).unwrap();
+    app.state.set_flexion_deg(30.0);
+    let mut ui = HeadlessUi::new(&rs, 640, 400).unwrap();
+    ui.frame(&mut app, false).unwrap();
+    let press = |key| egui::Event::Key {
+        key,
+        physical_key: None,
+        pressed: true,
+        repeat: false,
+        modifiers: Default::default(),
+    };
+    for _ in 0..5 {
+        ui.push_event(press(egui::Key::ArrowRight));
+    }
+    ui.push_event(press(egui::Key::ArrowDown));
+    ui.frame(&mut app, false).unwrap();
+    let flexion = app.state.flexion_deg;
+    assert!((flexion - 34.0).abs() < 1e-9, "{flexion}");
+}
+
 #[test]
 fn arrow_and_number_keys() {
     let mut harness = viewer();

@@ -306,9 +306,10 @@ impl ViewerApp {
         }
     }
 
-    /// Space plays and pauses, arrows step the flexion, 1–6 pick camera presets. The keys
-    /// are consumed first so that no focused widget also acts on them — except while a text
-    /// field (a slider's typed value) has the keyboard.
+    /// Space plays and pauses, arrows step the flexion (one step per press, however many
+    /// arrive in one frame), 1–6 pick camera presets. The keys are consumed first so that no
+    /// focused widget also acts on them — except while a text field (a slider's typed value)
+    /// has the keyboard.
     fn keyboard(&mut self, ctx: &egui::Context) {
         if ctx.egui_wants_keyboard_input() {
             return;
@@ -317,15 +318,12 @@ impl ViewerApp {
             if input.consume_key(Modifiers::NONE, Key::Space) {
                 self.state.toggle_play();
             }
-            if input.consume_key(Modifiers::NONE, Key::ArrowRight)
-                || input.consume_key(Modifiers::NONE, Key::ArrowUp)
-            {
-                self.state.step_flexion(1);
-            }
-            if input.consume_key(Modifiers::NONE, Key::ArrowLeft)
-                || input.consume_key(Modifiers::NONE, Key::ArrowDown)
-            {
-                self.state.step_flexion(-1);
+            let mut count = |key| input.count_and_consume_key(Modifiers::NONE, key) as i32;
+            let steps = count(Key::ArrowRight) + count(Key::ArrowUp)
+                - count(Key::ArrowLeft)
+                - count(Key::ArrowDown);
+            if steps != 0 {
+                self.state.step_flexion(steps);
             }
             for (key, view) in PRESET_KEYS {
                 if input.consume_key(Modifiers::NONE, key) {
