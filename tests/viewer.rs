@@ -95,10 +95,12 @@ fn short_flexion(max_flexion_deg: f64, step_deg: f64) -> StateSource {
     })
 }
 
-/// The 3D view above its legends and note (which egui paints over it: the legend's bar holds
-/// every colour of the scale, its text anti-aliased greys).
+/// The 3D view between its overlays, which egui paints over it: below the side badge and
+/// the orientation marker (top left, 112 points), above the legends and the note (the
+/// legend's bar holds every colour of the scale, its text anti-aliased greys).
 fn knee_rect(app: &ViewerApp) -> egui::Rect {
     let rect = app.scene_rect().unwrap();
+    let rect = rect.with_min_y(rect.min.y + 112.0);
     // A legend's title row and padding above its bar.
     let top = app
         .legend_bars()
@@ -415,6 +417,49 @@ fn play_advances_and_space_pauses() {
     let paused = harness.state().state.flexion_deg;
     harness.run_steps(2);
     assert_eq!(harness.state().state.flexion_deg, paused);
+}
+
+/// The flexion slider runs across the window (on main it was ~95 px for 0–112°, 1.2° a
+/// pixel): a click on its 90° tick lands within a few tenths of a degree of 90°.
+#[test]
+fn the_flexion_slider_is_full_width_with_ticks() {
+    use kneesim::ui::controls::slider_x;
+    let mut harness = viewer();
+    harness.run();
+    let slider = harness
+        .get_by_role_and_label(Role::Slider, "flexion (°)")
+        .rect();
+    assert!(slider.width() > 800.0, "slider {slider:?}");
+    let (lo, hi) = harness.state().state.flexion_range_deg();
+    let x = slider_x(
+        slider.min.x,
+        slider.width(),
+        slider.height(),
+        (lo, hi),
+        90.0,
+    );
+    harness.hover_at(egui::pos2(x, slider.center().y));
+    harness.event(egui::Event::PointerButton {
+        pos: egui::pos2(x, slider.center().y),
+        button: egui::PointerButton::Primary,
+        pressed: true,
+        modifiers: Default::default(),
+    });
+    harness.event(egui::Event::PointerButton {
+        pos: egui::pos2(x, slider.center().y),
+        button: egui::PointerButton::Primary,
+        pressed: false,
+        modifiers: Default::default(),
+    });
+    harness.run();
+    let flexion = harness.state().state.flexion_deg;
+    let deg_per_px = (hi - lo) / f64::from(slider.width());
+    assert!(deg_per_px < 0.15, "{deg_per_px}° a pixel");
+    assert!(
+        (flexion - 90.0).abs() < 0.5,
+        "a click on the 90° tick gave {flexion}°"
+    );
+    eprintln!("a click on the 90° tick: {flexion}°");
 }
 
 /// Every arrow press is a step, however many arrive in one frame (a fast typist, a key
@@ -1010,7 +1055,9 @@ fn scenario_acl_deficient_resolves_without_the_acl() {
         .map(|s| s.ligaments[aacl].force_n)
         .fold(0.0, f64::max);
     assert!(taut > 1.0, "aACL is never taut intact: {taut} N");
-    harness.get_by_label("scenario").click();
+    harness
+        .get_by_role_and_label(Role::ComboBox, "scenario")
+        .click();
     harness.run();
     harness.get_by_label("ACL-deficient").click();
     harness.step();
@@ -1049,7 +1096,9 @@ fn a_removed_bundle_is_not_drawn_and_reads_removed() {
     use kneesim::render::scene::SLACK_SRGB;
     let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
     harness.state_mut().state.set_view(View::Posterior);
-    harness.get_by_label("scenario").click();
+    harness
+        .get_by_role_and_label(Role::ComboBox, "scenario")
+        .click();
     harness.run();
     harness.get_by_label("ACL-deficient").click();
     harness.step();
@@ -1099,7 +1148,9 @@ fn picking_a_scenario_resets_the_hand_overrides() {
     let mut harness = viewer_of(short_flexion(20.0, 10.0), true);
     let aacl = harness.state().state.ligament_index("aACL").unwrap();
     let pick = |harness: &mut Harness<'static, ViewerApp>, scenario: &str| {
-        harness.get_by_label("scenario").click();
+        harness
+            .get_by_role_and_label(Role::ComboBox, "scenario")
+            .click();
         harness.run();
         harness.get_by_label(scenario).click();
         harness.step();
@@ -1880,7 +1931,9 @@ fn importing_a_segmentation_runs_in_the_background() {
 #[test]
 fn laxity_protocol_and_scenario_file_from_the_menus() {
     let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
-    harness.get_by_label("protocol").click();
+    harness
+        .get_by_role_and_label(Role::ComboBox, "protocol")
+        .click();
     harness.run();
     harness.get_by_label("drawer").click();
     harness.step();

@@ -16,7 +16,7 @@ use eframe::egui_wgpu::RenderState;
 use egui::{Key, Modifiers};
 
 use super::choice::{ProtocolChoice, Scenario};
-use super::controls::playback_controls;
+use super::controls::{group_heading, playback_controls, view_controls};
 use super::exports::ExportInput;
 use super::files::{ExportKind, FilesPanel};
 use super::ligaments::{MechanicsChange, ligament_list};
@@ -287,17 +287,21 @@ impl ViewerApp {
         egui::CentralPanel::no_frame().show(ui, |ui| self.view.ui(ui, &mut self.state));
     }
 
-    /// The top panel: playback, then the protocol menus beside the status line.
+    /// The top panel, grouped and read left to right: what is simulated (protocol, scenario,
+    /// the status line), how it is viewed (camera, heatmap), playback (play, speed, step),
+    /// then the flexion across the whole width.
     fn controls(&mut self, ui: &mut egui::Ui) {
-        playback_controls(ui, &mut self.state);
         let request = ui
             .horizontal(|ui| {
+                group_heading(ui, "simulate");
                 let request = self.protocol_menu.ui(ui, &self.run);
                 ui.separator();
                 self.status.ui(ui, &self.state);
                 request
             })
             .inner;
+        ui.horizontal(|ui| view_controls(ui, &mut self.state));
+        playback_controls(ui, &mut self.state);
         match request {
             Some(MenuRequest::Solve(protocol, scenario)) => self.choose(protocol, scenario),
             Some(MenuRequest::Failed(message)) => self.files.message = Some(message),

@@ -89,6 +89,7 @@ impl FilesPanel {
         let idle = !self.busy();
         let mut action = None;
         ui.horizontal(|ui| {
+            super::controls::group_heading(ui, "export");
             let label = ui.label("export to");
             ui.add(
                 egui::TextEdit::singleline(&mut self.export_dir)
@@ -102,14 +103,17 @@ impl FilesPanel {
                         action = Some(kind);
                     }
                 }
-                egui::ComboBox::from_label("movie")
+                let label = ui.label("movie format");
+                egui::ComboBox::from_id_salt("movie format")
                     .selected_text(self.movie_format)
                     .width(60.0)
                     .show_ui(ui, |ui| {
                         for f in exports::movie_formats() {
                             ui.selectable_value(&mut self.movie_format, f, f);
                         }
-                    });
+                    })
+                    .response
+                    .labelled_by(label.id);
             });
             ui.separator();
             let label = ui.label("open");

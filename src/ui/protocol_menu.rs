@@ -46,7 +46,8 @@ impl ProtocolMenu {
         let mut request = None;
         ui.add_enabled_ui(protocol.is_some(), |ui| {
             let current = protocol.unwrap_or_else(|| ProtocolChoice::all()[0]);
-            egui::ComboBox::from_label("protocol")
+            let label = ui.label("protocol");
+            egui::ComboBox::from_id_salt("protocol")
                 .selected_text(run.protocol_label())
                 .show_ui(ui, |ui| {
                     for p in ProtocolChoice::all() {
@@ -55,10 +56,13 @@ impl ProtocolMenu {
                             request = Some(MenuRequest::Solve(p, run.scenario().clone()));
                         }
                     }
-                });
+                })
+                .response
+                .labelled_by(label.id);
             let shown = run.scenario();
             // The knee solved, as one name: the scenario with the hand overrides.
-            egui::ComboBox::from_label("scenario")
+            let label = ui.label("scenario");
+            egui::ComboBox::from_id_salt("scenario")
                 .selected_text(run.solved_label())
                 .show_ui(ui, |ui| {
                     let choices = Scenario::built_in()
@@ -75,7 +79,9 @@ impl ProtocolMenu {
                             });
                         }
                     }
-                });
+                })
+                .response
+                .labelled_by(label.id);
             let reset = ui
                 .add_enabled(run.overridden(), egui::Button::new("reset"))
                 .on_hover_text(format!(
