@@ -1,5 +1,6 @@
-//! The status line: how many states there are (or the source's error), the last live
-//! solve's time and the GPU adapter drawing the view.
+//! The status line: how many states there are (or the source's error) and the last live
+//! solve's time; the GPU adapter drawing the view is named on hover only (a renderer's name
+//! means nothing in a clinic).
 
 use eframe::egui;
 
@@ -21,13 +22,13 @@ impl StatusLine {
             (None, true) => format!("computing… {n} states"),
             (None, false) => format!("{n} states"),
         };
-        ui.label(status);
+        ui.label(status)
+            .on_hover_text(format!("3D view drawn by {}", self.adapter_name));
         for line in state.model.estimates() {
             ui.label(format!("· {line}"));
         }
         if let Some(ms) = state.live_solve_ms {
             ui.label(format!("· live solve {ms:.1} ms"));
         }
-        ui.label(format!("· {}", self.adapter_name));
     }
 }
