@@ -1585,6 +1585,26 @@ fn exports_carry_context_and_the_current_camera() {
     );
 }
 
+/// The export message is read whole: a long "written to DIR" wraps inside the window (on
+/// main it ran off its right edge).
+#[test]
+fn a_long_export_message_stays_in_the_window() {
+    let mut harness = viewer();
+    let message = format!(
+        "PNG of the 3D view written to /{}/view3d.png",
+        ["a-rather-long-directory-name"; 8].join("/")
+    );
+    harness.state_mut().files.message = Some(message.clone());
+    harness.run();
+    let rect = harness.get_by_label(&message).rect();
+    assert!(
+        rect.max.x <= SIZE[0],
+        "the message ends at x = {}",
+        rect.max.x
+    );
+    assert!(rect.height() > 20.0, "not wrapped: {rect:?}");
+}
+
 /// A viewer opened on a model directory never exports into it: the model's meshes and
 /// model.toml are the user's input, not an output to add to or replace.
 #[test]

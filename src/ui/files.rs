@@ -142,7 +142,9 @@ impl FilesPanel {
             );
             ui.label(format!("{label}…"));
         } else if let Some(message) = &self.message {
-            ui.label(message);
+            // Wrapped in the room the row leaves: a long "written to DIR" is read whole, not
+            // cut off at the window's edge.
+            ui.add(egui::Label::new(message).wrap());
         }
     }
 

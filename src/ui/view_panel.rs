@@ -12,7 +12,7 @@ use super::pick::{Picked, pick};
 use super::state::ViewerState;
 use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
-use crate::export::overlay::{Legend, PANEL_ALPHA, PANEL_SRGB, TEXT_SRGB, format_value};
+use crate::export::overlay::{Legend, TEXT_SRGB, format_value};
 use crate::render::scene::MODEL_NOTE;
 use crate::render::{Camera, Colormap, FrameState, Scene};
 
@@ -254,13 +254,13 @@ fn overlay_label_aligned(ui: &mut egui::Ui, rect: egui::Rect, text: &str, layout
     });
 }
 
-/// Paint `legends` stacked upwards from the bottom-right corner of `view`, each on a
-/// translucent panel as on the exports (title, colour bar, its ends, the off-scale swatch);
-/// returns the bars' rectangles.
+/// Paint `legends` stacked upwards from the bottom-right corner of `view`, laid out as on
+/// the exports (title, colour bar, its ends, the off-scale swatch) but straight on the view's
+/// dark background: no translucent panel, whose blended pixels cost every frame on a CPU
+/// rasteriser (about 70 ns a pixel on lavapipe, view3d: ~2 ms for the two panels); returns
+/// the bars' rectangles.
 fn paint_legends(ui: &mut egui::Ui, view: egui::Rect, legends: &[Legend]) -> Vec<egui::Rect> {
     let painter = ui.painter().clone();
-    let [r, g, b] = PANEL_SRGB;
-    let panel_fill = egui::Color32::from_rgba_unmultiplied(r, g, b, (PANEL_ALPHA * 255.0) as u8);
     let pad = 6.0;
     let mut bottom = view.max.y - OVERLAY_MARGIN;
     let mut bars = Vec::new();
@@ -271,7 +271,6 @@ fn paint_legends(ui: &mut egui::Ui, view: egui::Rect, legends: &[Legend]) -> Vec
             egui::pos2(view.max.x - OVERLAY_MARGIN - LEGEND_WIDTH, bottom - height),
             egui::vec2(LEGEND_WIDTH, height),
         );
-        painter.rect_filled(panel, 0.0, panel_fill);
         let left = panel.min.x + pad;
         let inner_width = LEGEND_WIDTH - 2.0 * pad;
         let row = |top: f32| {
