@@ -182,6 +182,40 @@ fn embedded_knee_lateral_and_anterior_views() {
     }
 }
 
+/// A frame's scalars hold for that frame only: the next frame without them (the viewer's
+/// heatmap switched off) paints the mesh its own colour again, not the last heatmap left in
+/// the mesh's buffer.
+#[test]
+fn a_frame_without_scalars_drops_the_last_heatmap() {
+    let mut scene = Scene::from_model(knee());
+    let cartilage = Structure::FemoralCartilage.name();
+    scene.meshes.retain(|m| m.name == cartilage);
+    let camera = Camera::framing(View::Anterior, &scene);
+    let mut renderer = Renderer::new(gpu(), &scene).unwrap();
+    let hot = |image: &RgbaImage| {
+        image
+            .pixels()
+            .filter(|p| i32::from(p[0]) > i32::from(p[2]) + 60)
+            .count()
+    };
+    let plain = renderer
+        .render(&FrameState::default(), &camera, W, H)
+        .unwrap();
+    assert_eq!(hot(&plain), 0);
+    let n = scene.meshes[0].vertices.len();
+    let heated = FrameState {
+        scalars: vec![(0, vec![1.0; n])],
+        ..FrameState::default()
+    };
+    let image = renderer.render(&heated, &camera, W, H).unwrap();
+    assert!(hot(&image) > 1000, "{} hot pixels", hot(&image));
+    let after = renderer
+        .render(&FrameState::default(), &camera, W, H)
+        .unwrap();
+    assert_eq!(hot(&after), 0, "the last frame's heatmap stayed");
+    assert_eq!(after, plain);
+}
+
 #[test]
 fn heatmap_hot_end_is_on_the_scalar_side() {
     let model = knee();

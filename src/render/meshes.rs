@@ -46,6 +46,11 @@ struct GpuMesh {
     uniform_buffer: wgpu::Buffer,
     uniform: MeshUniform,
     bind_group: wgpu::BindGroup,
+    /// The material's own scalars (`None`: not coloured by a scalar), put back when a frame
+    /// that replaced them is followed by one that does not.
+    own_scalars: Option<Vec<f32>>,
+    /// Whether the last frame replaced the scalars.
+    replaced: bool,
 }
 
 /// The mesh pipelines (back faces culled for closed meshes, two-sided for open ones) and
@@ -92,8 +97,25 @@ impl MeshRenderer {
         })
     }
 
-    /// Write this frame's body transforms and scalars.
+    /// Write this frame's body transforms and scalars; a mesh whose scalars the last frame
+    /// replaced and this one does not gets its own back (a frame's scalars are that frame's).
     pub(crate) fn update(&mut self, queue: &wgpu::Queue, frame: &FrameState) -> Result<()> {
+        for (index, mesh) in self.meshes.iter_mut().enumerate() {
+            let Some(mesh) = mesh else {
+                continue;
+            };
+            if !mesh.replaced || frame.scalars.iter().any(|(i, _)| *i == index) {
+                continue;
+            }
+            mesh.replaced = false;
+            match &mesh.own_scalars {
+                Some(values) => {
+                    queue.write_buffer(&mesh.scalars, 0, bytemuck::cast_slice(values));
+                    mesh.uniform.scalar[0] = 1.0;
+                }
+                None => mesh.uniform.scalar[0] = 0.0,
+            }
+        }
         for (index, values) in &frame.scalars {
             let Some(Some(mesh)) = self.meshes.get_mut(*index) else {
                 return Err(Error::invalid(format!(
@@ -109,6 +131,7 @@ impl MeshRenderer {
             }
             queue.write_buffer(&mesh.scalars, 0, bytemuck::cast_slice(values));
             mesh.uniform.scalar[0] = 1.0;
+            mesh.replaced = true;
         }
         for mesh in self.meshes.iter_mut().flatten() {
             mesh.uniform.model = frame.transform(mesh.body);
@@ -228,7 +251,16 @@ fn upload(
             resource: uniform_buffer.as_entire_binding(),
         }],
     });
+    let own_scalars = match &mesh.material {
+        Material::Cartilage {
+            scalar: Some(values),
+            ..
+        } => Some(values.clone()),
+        _ => None,
+    };
     Ok(Some(GpuMesh {
+        own_scalars,
+        replaced: false,
         body: mesh.body,
         closed: mesh.closed,
         corners: box_corners(mesh),
