@@ -363,9 +363,9 @@ mod tests {
                 );
             }
         }
-        // Ends: Turbo's dark blue-violet at 0, dark red at the maximum.
-        assert_eq!(rgb(&image, bar.x, bar.y), [35, 23, 27]);
-        assert_eq!(rgb(&image, bar.x + bar.width - 1, bar.y), [144, 13, 0]);
+        // Ends: the scale's bright blue at 0, its red at the maximum (colormap::TURBO_RANGE).
+        assert_eq!(rgb(&image, bar.x, bar.y), [70, 102, 236]);
+        assert_eq!(rgb(&image, bar.x + bar.width - 1, bar.y), [204, 47, 13]);
         let swatch = layout.swatch.unwrap();
         assert_eq!(
             rgb(
