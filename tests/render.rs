@@ -83,9 +83,13 @@ fn near(p: &Rgba<u8>, c: [u8; 3], tolerance: u8) -> bool {
 }
 
 /// Lit ivory at any shading: warm (r ≥ g ≥ b), not saturated, not dark.
+/// A lit bone pixel: a light, quiet tint of any hue (the four bone tints,
+/// `BONE_TINTS_SRGB`), neither the cartilage's saturated blue nor a neutral grey (slack
+/// ligaments, no contact).
 fn is_bone(p: &Rgba<u8>) -> bool {
     let [r, g, b] = [p[0], p[1], p[2]].map(i32::from);
-    r > 60 && r >= g && g >= b && r - b < r / 3 && b > r / 2
+    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+    max > 60 && max - min >= 4 && 100 * (max - min) < 35 * max
 }
 
 /// Pixel position of a world point as `camera` sees it in a `W`×`H` image.
@@ -177,6 +181,40 @@ fn embedded_knee_lateral_and_anterior_views() {
         );
         assert_snapshot(name, &image);
     }
+}
+
+/// A frame's scalars hold for that frame only: the next frame without them (the viewer's
+/// heatmap switched off) paints the mesh its own colour again, not the last heatmap left in
+/// the mesh's buffer.
+#[test]
+fn a_frame_without_scalars_drops_the_last_heatmap() {
+    let mut scene = Scene::from_model(knee());
+    let cartilage = Structure::FemoralCartilage.name();
+    scene.meshes.retain(|m| m.name == cartilage);
+    let camera = Camera::framing(View::Anterior, &scene);
+    let mut renderer = Renderer::new(gpu(), &scene).unwrap();
+    let hot = |image: &RgbaImage| {
+        image
+            .pixels()
+            .filter(|p| i32::from(p[0]) > i32::from(p[2]) + 60)
+            .count()
+    };
+    let plain = renderer
+        .render(&FrameState::default(), &camera, W, H)
+        .unwrap();
+    assert_eq!(hot(&plain), 0);
+    let n = scene.meshes[0].vertices.len();
+    let heated = FrameState {
+        scalars: vec![(0, vec![1.0; n])],
+        ..FrameState::default()
+    };
+    let image = renderer.render(&heated, &camera, W, H).unwrap();
+    assert!(hot(&image) > 1000, "{} hot pixels", hot(&image));
+    let after = renderer
+        .render(&FrameState::default(), &camera, W, H)
+        .unwrap();
+    assert_eq!(hot(&after), 0, "the last frame's heatmap stayed");
+    assert_eq!(after, plain);
 }
 
 #[test]
@@ -294,14 +332,14 @@ fn ligaments_slack_grey_taut_coloured_hidden_absent() {
 
 #[test]
 fn colormap_cpu_twin_known_values() {
-    // The polynomial fit's values (R. Du 2019), 8-bit sRGB.
-    assert_eq!(Colormap::Turbo.srgb8(0.0), [35, 23, 27]);
+    // The polynomial fit's values (R. Du 2019) at TURBO_RANGE's ends and middle, 8-bit sRGB.
+    assert_eq!(Colormap::Turbo.srgb8(0.0), [70, 102, 236]);
     assert_eq!(Colormap::Turbo.srgb8(0.5), TURBO_HALF);
     assert_eq!(Colormap::Turbo.srgb8(1.0), TURBO_ONE);
 }
 
-const TURBO_HALF: [u8; 3] = [150, 250, 80];
-const TURBO_ONE: [u8; 3] = [144, 13, 0];
+const TURBO_HALF: [u8; 3] = [146, 251, 82];
+const TURBO_ONE: [u8; 3] = [204, 47, 13];
 
 #[test]
 fn wgsl_colormap_matches_cpu_twin() {
@@ -728,6 +766,7 @@ fn golden_settings(view: View) -> RenderSettings {
         overlay: false,
         ligaments: true,
         heatmap: HeatmapQuantity::Penetration,
+        ..RenderSettings::default()
     }
 }
 

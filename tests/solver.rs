@@ -580,8 +580,16 @@ fn a_rigidly_moved_model_gives_the_same_joint_coordinates() {
         // residual within the tolerances, which rounding in the moved coordinates changes,
         // moves the pose by more.
         let determined = |s: &State| s.determinacy.is_some_and(|d| d.determined);
-        let bound = if determined(sa) && determined(sb) { 2e-3 } else { 2e-2 };
-        assert!(deg < bound && mm < bound, "step {}: {deg}° {mm} mm", sa.step);
+        let bound = if determined(sa) && determined(sb) {
+            2e-3
+        } else {
+            2e-2
+        };
+        assert!(
+            deg < bound && mm < bound,
+            "step {}: {deg}° {mm} mm",
+            sa.step
+        );
         // The paths' stretches through bone move with the knee.
         for (la, lb) in sa.ligaments.iter().zip(&sb.ligaments) {
             assert!(

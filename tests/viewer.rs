@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use eframe::egui;
 use egui::accesskit::Role;
-use egui_kittest::kittest::Queryable;
+use egui_kittest::kittest::{NodeT as _, Queryable};
 use egui_kittest::{Harness, SnapshotOptions, wgpu::WgpuTestRenderer};
 use image::RgbaImage;
 use kneesim::anatomy::jcs::joint_coordinates;
@@ -95,6 +95,21 @@ fn short_flexion(max_flexion_deg: f64, step_deg: f64) -> StateSource {
     })
 }
 
+/// The 3D view between its overlays, which egui paints over it: below the side badge and
+/// the orientation marker (top left, 112 points), above the legends and the note (the
+/// legend's bar holds every colour of the scale, its text anti-aliased greys).
+fn knee_rect(app: &ViewerApp) -> egui::Rect {
+    let rect = app.scene_rect().unwrap();
+    let rect = rect.with_min_y(rect.min.y + 112.0);
+    // A legend's title row and padding above its bar.
+    let top = app
+        .legend_bars()
+        .iter()
+        .map(|bar| bar.min.y - 30.0)
+        .fold(rect.max.y - 40.0, f32::min);
+    rect.with_max_y(top)
+}
+
 /// Pixels inside the 3D view within `tolerance` of `color` (8-bit sRGB) in every channel.
 fn count_color(image: &RgbaImage, rect: egui::Rect, color: [u8; 3], tolerance: u8) -> usize {
     let (x0, y0) = (rect.min.x.ceil() as u32, rect.min.y.ceil() as u32);
@@ -136,7 +151,7 @@ fn unchecking_aacl_hides_its_line() {
     let scene = Scene::from_model(&knee());
     // Ligaments are unlit: exactly the colormap colour of their tension (shaders/lines.wgsl).
     let color = Colormap::Turbo.srgb8((force_n as f32 / scene.max_force_n).min(1.0));
-    let rect = app.scene_rect().unwrap();
+    let rect = knee_rect(app);
     let before = harness.render().unwrap();
     let shown = count_color(&before, rect, color, 3);
     assert!(shown > 150, "aACL colour {color:?}: only {shown} pixels");
@@ -171,6 +186,110 @@ fn unchecking_aacl_hides_its_line() {
     assert!(state.ligament_visible[state.ligament_index("pACL").unwrap()]);
 }
 
+/// Hovering names things: a ligament in the 3D view (ray-picked on its drawn line) shows
+/// its full name, force, strain and length; a bone its name; a list row its full name.
+#[test]
+fn hovering_names_ligaments_and_structures() {
+    use kneesim::ui::pick::Picked;
+    let mut harness = viewer();
+    harness.state_mut().state.set_flexion_deg(20.0);
+    harness.state_mut().state.set_view(View::Posterior);
+    harness.run();
+    let app = harness.state();
+    let aacl = app.state.ligament_index("aACL").unwrap();
+    let sample = app.state.current().unwrap().ligaments[aacl];
+    let scene = Scene::from_model(&knee());
+    let color = Colormap::Turbo.srgb8((sample.force_n as f32 / scene.max_force_n).min(1.0));
+    let rect = knee_rect(app);
+    let image = harness.render().unwrap();
+    // A pixel of aACL's line, away from its edges: its neighbours are aACL's colour too.
+    let near = |x: u32, y: u32| {
+        let p = image.get_pixel(x, y).0;
+        (0..3).all(|c| p[c].abs_diff(color[c]) <= 3)
+    };
+    let (x, y) = (rect.min.y as u32 + 2..rect.max.y as u32 - 2)
+        .flat_map(|y| (rect.min.x as u32 + 2..rect.max.x as u32 - 2).map(move |x| (x, y)))
+        .find(|&(x, y)| near(x, y) && near(x + 2, y) && near(x - 2, y) && near(x, y + 2))
+        .expect("no pixel of aACL's line");
+    let at = egui::pos2(x as f32 + 0.5, y as f32 + 0.5);
+    harness.event(egui::Event::PointerMoved(at));
+    for _ in 0..30 {
+        harness.step();
+    }
+    assert_eq!(harness.state().hovered(), Some(Picked::Ligament(aacl)));
+    let readout = format!(
+        "aACL: anterior bundle of the anterior cruciate ligament\n{:.1} N · strain {:.1} % · \
+         length {:.1} mm",
+        sample.force_n,
+        100.0 * sample.strain,
+        sample.length_mm
+    );
+    harness.get_by_label(&readout);
+    // The femur, high in the view.
+    let femur = scene.mesh_index("femur").unwrap();
+    let top = (rect.min.y as u32..rect.max.y as u32)
+        .find(|&y| {
+            let p = image.get_pixel(rect.center().x as u32, y).0;
+            p[0] > 100 && p[0] > p[2] + 20
+        })
+        .expect("no bone in the view's middle column");
+    let on_bone = egui::pos2(rect.center().x, top as f32 + 15.0);
+    harness.event(egui::Event::PointerMoved(on_bone));
+    for _ in 0..30 {
+        harness.step();
+    }
+    assert_eq!(harness.state().hovered(), Some(Picked::Structure(femur)));
+    harness.get_by_label("femur");
+    // The background names nothing.
+    harness.event(egui::Event::PointerMoved(rect.min + egui::vec2(5.0, 5.0)));
+    harness.run();
+    assert_eq!(harness.state().hovered(), None);
+    // The list's rows: the full name on hover.
+    harness.get_by_label("pPCL").hover();
+    for _ in 0..30 {
+        harness.step();
+    }
+    harness.get_by_label_contains("posterior bundle of the posterior cruciate ligament");
+}
+
+/// The 3D view says which knee and which way it faces: a "RIGHT knee" badge and an
+/// orientation marker whose arms follow the camera (from anterior, a right knee's lateral
+/// side is on the screen's left; from lateral, anterior is on the right).
+#[test]
+fn side_badge_and_orientation_marker_follow_the_camera() {
+    let mut harness = viewer();
+    harness.run();
+    harness.get_by_label("RIGHT knee");
+    let arm = |app: &ViewerApp, letter: &str| {
+        app.state
+            .orientation_marker()
+            .into_iter()
+            .find(|(l, _)| *l == letter)
+            .unwrap()
+            .1
+    };
+    let app = harness.state();
+    assert!(arm(app, "L")[0] < -0.99 && arm(app, "M")[0] > 0.99);
+    assert!(arm(app, "S")[1] < -0.99, "superior is up");
+    assert!(arm(app, "A")[0].hypot(arm(app, "A")[1]) < 0.01);
+    // The lateral arm is drawn: light pixels along it, left of the marker's centre.
+    let rect = app.scene_rect().unwrap();
+    let image = harness.render().unwrap();
+    let centre = rect.min + egui::vec2(44.0, 72.0);
+    let lit = (6..18)
+        .filter(|dx| {
+            let p = image
+                .get_pixel((centre.x - *dx as f32) as u32, centre.y as u32)
+                .0;
+            p[..3].iter().all(|&c| c > 150)
+        })
+        .count();
+    assert!(lit >= 8, "{lit} lit pixels on the lateral arm");
+    harness.get_by_label("4 lateral").click();
+    harness.run();
+    assert!(arm(harness.state(), "A")[0] > 0.99, "anterior is right");
+}
+
 #[test]
 fn removing_aacl_from_mechanics_recomputes_without_it() {
     let mut harness = viewer();
@@ -180,8 +299,6 @@ fn removing_aacl_from_mechanics_recomputes_without_it() {
     let pacl = harness.state().state.ligament_index("pACL").unwrap();
     let before = harness.state().state.current().unwrap();
     assert!(before.ligaments[aacl].force_n > 20.0);
-    harness.get_by_label("aACL").click_secondary();
-    harness.run();
     harness.get_by_label("Remove aACL from mechanics").click();
     harness.run_steps(2);
     assert!(
@@ -300,6 +417,77 @@ fn play_advances_and_space_pauses() {
     let paused = harness.state().state.flexion_deg;
     harness.run_steps(2);
     assert_eq!(harness.state().state.flexion_deg, paused);
+}
+
+/// The flexion slider runs across the window (on main it was ~95 px for 0–112°, 1.2° a
+/// pixel): a click on its 90° tick lands within a few tenths of a degree of 90°.
+#[test]
+fn the_flexion_slider_is_full_width_with_ticks() {
+    use kneesim::ui::controls::slider_x;
+    let mut harness = viewer();
+    harness.run();
+    let slider = harness
+        .get_by_role_and_label(Role::Slider, "flexion (°)")
+        .rect();
+    assert!(slider.width() > 800.0, "slider {slider:?}");
+    let (lo, hi) = harness.state().state.flexion_range_deg();
+    let x = slider_x(
+        slider.min.x,
+        slider.width(),
+        slider.height(),
+        (lo, hi),
+        90.0,
+    );
+    harness.hover_at(egui::pos2(x, slider.center().y));
+    harness.event(egui::Event::PointerButton {
+        pos: egui::pos2(x, slider.center().y),
+        button: egui::PointerButton::Primary,
+        pressed: true,
+        modifiers: Default::default(),
+    });
+    harness.event(egui::Event::PointerButton {
+        pos: egui::pos2(x, slider.center().y),
+        button: egui::PointerButton::Primary,
+        pressed: false,
+        modifiers: Default::default(),
+    });
+    harness.run();
+    let flexion = harness.state().state.flexion_deg;
+    let deg_per_px = (hi - lo) / f64::from(slider.width());
+    assert!(deg_per_px < 0.15, "{deg_per_px}° a pixel");
+    assert!(
+        (flexion - 90.0).abs() < 0.5,
+        "a click on the 90° tick gave {flexion}°"
+    );
+    eprintln!("a click on the 90° tick: {flexion}°");
+}
+
+/// Every arrow press is a step, however many arrive in one frame (a fast typist, a key
+/// held down and repeating): on main one frame took one step whatever the count. egui_kittest
+/// runs a frame per queued event, so the presses go through the headless UI, all in one
+/// frame.
+#[test]
+fn no_arrow_press_is_dropped() {
+    use kneesim::ui::headless::HeadlessUi;
+    let rs = render_state().unwrap();
+    let mut app = ViewerApp::with_all_states(knee(), StateSource::prescribed(), Some(&rs)).unwrap();
+    app.state.set_flexion_deg(30.0);
+    let mut ui = HeadlessUi::new(&rs, 640, 400).unwrap();
+    ui.frame(&mut app, false).unwrap();
+    let press = |key| egui::Event::Key {
+        key,
+        physical_key: None,
+        pressed: true,
+        repeat: false,
+        modifiers: Default::default(),
+    };
+    for _ in 0..5 {
+        ui.push_event(press(egui::Key::ArrowRight));
+    }
+    ui.push_event(press(egui::Key::ArrowDown));
+    ui.frame(&mut app, false).unwrap();
+    let flexion = app.state.flexion_deg;
+    assert!((flexion - 34.0).abs() < 1e-9, "{flexion}");
 }
 
 #[test]
@@ -432,8 +620,8 @@ fn a_scenario_from_the_command_line_is_solved_after_the_intact_knee() {
     let mut app = ViewerApp::new(knee(), StateSource::Solver(drawer), Some(&rs), || {})
         .unwrap()
         .started(Start {
-            flexion_deg: None,
             then_scenario: Some(Scenario::AclDeficient),
+            ..Start::default()
         });
     app.wait_for_states();
     assert_eq!(*app.scenario(), Scenario::AclDeficient);
@@ -521,6 +709,113 @@ fn view_protocol_and_scenario_options() {
     }
     // A loaded simulation is fixed: no protocol or scenario beside it.
     let out = view(&["--simulated", ".", "--scenario", "acl.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+/// `kneesim view --step N --view PRESET --screenshot FILE`: the picture of any state from
+/// any preset. The drawer's step 25 is the Lachman test's anterior peak, which `--flexion 30`
+/// cannot reach (it shows the unloaded approach); the screenshot is the viewer's own picture
+/// at that step and preset, and a step the run does not have is a one-line error.
+#[test]
+fn view_step_and_preset_for_scripted_pictures() {
+    use kneesim::ui::Start;
+    let dir = tempfile::tempdir().unwrap();
+    let view = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_kneesim"))
+            .arg("view")
+            .args(args)
+            .current_dir(dir.path())
+            .env_remove("DISPLAY")
+            .env_remove("WAYLAND_DISPLAY")
+            .output()
+            .unwrap()
+    };
+    let args = [
+        "--protocol",
+        "drawer",
+        "--step",
+        "25",
+        "--view",
+        "medial",
+        "--width",
+        "1024",
+        "--height",
+        "640",
+        "--screenshot",
+        "lachman.png",
+    ];
+    let out = view(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let shot = image::open(dir.path().join("lachman.png"))
+        .unwrap()
+        .to_rgba8();
+    // The same start in the library: step 25, the medial preset, loaded anterior.
+    let drawer = ProtocolChoice::Clinical(ClinicalProtocol::Drawer);
+    let rs = render_state().unwrap();
+    let mut app = ViewerApp::new(knee(), StateSource::Solver(drawer), Some(&rs), || {})
+        .unwrap()
+        .started(Start {
+            step: Some(25),
+            view: Some(View::Medial),
+            ..Start::default()
+        });
+    let image = kneesim::ui::headless::screenshot(&mut app, &rs, 1024, 640).unwrap();
+    assert_eq!(app.state.step, Some(25));
+    assert_eq!(app.state.preset, View::Medial);
+    let shown = app.state.current().unwrap();
+    assert!((shown.flexion_deg() - 30.0).abs() < 1e-9);
+    assert!(
+        shown.load.force_n.norm() > 0.99 * DRAWER_FORCE_N,
+        "{:?}",
+        shown.load
+    );
+    let rect = app.scene_rect().unwrap();
+    let differing = count_changed(&shot, &image, rect);
+    assert!(
+        differing < 100,
+        "{differing} pixels of the 3D view differ from the viewer's step 25"
+    );
+    // Without --step, --flexion 30 is not the peak: another picture.
+    let out = view(&[
+        "--protocol",
+        "drawer",
+        "--flexion",
+        "30",
+        "--view",
+        "medial",
+        "--width",
+        "1024",
+        "--height",
+        "640",
+        "--screenshot",
+        "flexion.png",
+    ]);
+    assert!(out.status.success());
+    let at_flexion = image::open(dir.path().join("flexion.png"))
+        .unwrap()
+        .to_rgba8();
+    assert!(count_changed(&shot, &at_flexion, rect) > 1000);
+    // No such step: one line, exit 1, no picture.
+    let out = view(&[
+        "--protocol",
+        "drawer",
+        "--step",
+        "5000",
+        "--screenshot",
+        "x.png",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "{stderr}");
+    assert!(lines[0].contains("--step 5000"), "{stderr}");
+    assert!(!dir.path().join("x.png").exists());
+    // A preset the viewer does not have: clap's usage error.
+    let out = view(&["--view", "sideways", "--screenshot", "y.png"]);
     assert_eq!(out.status.code(), Some(2));
 }
 
@@ -760,7 +1055,9 @@ fn scenario_acl_deficient_resolves_without_the_acl() {
         .map(|s| s.ligaments[aacl].force_n)
         .fold(0.0, f64::max);
     assert!(taut > 1.0, "aACL is never taut intact: {taut} N");
-    harness.get_by_label("scenario").click();
+    harness
+        .get_by_role_and_label(Role::ComboBox, "scenario")
+        .click();
     harness.run();
     harness.get_by_label("ACL-deficient").click();
     harness.step();
@@ -786,7 +1083,162 @@ fn scenario_acl_deficient_resolves_without_the_acl() {
         .map(|(a, b)| (free_coordinates(a) - free_coordinates(b)).abs().max())
         .fold(0.0, f64::max);
     assert!(moved > 1e-3, "the ACL-deficient knee did not move: {moved}");
-    assert_eq!(harness.get_all_by_label("removed").count(), 2);
+    // Both bundles and their group.
+    assert_eq!(harness.get_all_by_label("removed").count(), 3);
+}
+
+/// A removed bundle is not drawn and the list says so: in the ACL-deficient knee the ACL's
+/// boxes are unticked and disabled, its rows read "removed", and with every other group
+/// hidden the 3D view holds no ligament pixel at all (on main the ACL stayed in the notch,
+/// slack grey, its boxes ticked).
+#[test]
+fn a_removed_bundle_is_not_drawn_and_reads_removed() {
+    use kneesim::render::scene::SLACK_SRGB;
+    let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
+    harness.state_mut().state.set_view(View::Posterior);
+    harness
+        .get_by_role_and_label(Role::ComboBox, "scenario")
+        .click();
+    harness.run();
+    harness.get_by_label("ACL-deficient").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    harness.run();
+    for name in ["aACL", "pACL", "ACL"] {
+        let node = harness.get_by_label(name);
+        assert!(node.accesskit_node().is_disabled(), "{name} is enabled");
+        assert_ne!(
+            node.accesskit_node().toggled(),
+            Some(egui::accesskit::Toggled::True),
+            "{name} is ticked"
+        );
+    }
+    assert_eq!(harness.get_all_by_label("removed").count(), 3);
+    // The buttons say what they do.
+    harness.get_by_label("Restore aACL to mechanics");
+    harness.get_by_label("Remove LCL from mechanics");
+    let state = &harness.state().state;
+    let aacl = state.ligament_index("aACL").unwrap();
+    assert!(state.ligament_visible[aacl], "hiding is not removing");
+    assert!(!state.ligament_shown(aacl));
+    assert!(state.frame_state().ligaments.iter().any(|l| l.visible));
+    for group in ["PCL", "MCL", "lateral", "capsule"] {
+        harness.get_by_role_and_label(Role::CheckBox, group).click();
+        harness.run();
+    }
+    let rect = knee_rect(harness.state());
+    let image = harness.render().unwrap();
+    assert_eq!(
+        count_color(&image, rect, SLACK_SRGB, 2),
+        0,
+        "slack lines drawn"
+    );
+    let frame = harness.state().state.frame_state();
+    assert!(
+        frame.ligaments.iter().all(|l| !l.visible),
+        "a line is drawn"
+    );
+}
+
+/// The scenario and the hand overrides are one name, and picking a scenario solves it as it
+/// is: a hand-restored aACL does not survive picking "ACL-deficient" (on main it did, the
+/// box reading "ACL-deficient"); "reset" forgets the overrides.
+#[test]
+fn picking_a_scenario_resets_the_hand_overrides() {
+    let mut harness = viewer_of(short_flexion(20.0, 10.0), true);
+    let aacl = harness.state().state.ligament_index("aACL").unwrap();
+    let pick = |harness: &mut Harness<'static, ViewerApp>, scenario: &str| {
+        harness
+            .get_by_role_and_label(Role::ComboBox, "scenario")
+            .click();
+        harness.run();
+        harness.get_by_label(scenario).click();
+        harness.step();
+        harness.state_mut().wait_for_states();
+        harness.run();
+    };
+    pick(&mut harness, "ACL-deficient");
+    harness.get_by_label("Restore aACL to mechanics").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    harness.run();
+    assert!(harness.state().state.in_mechanics(aacl));
+    let name = "ACL-deficient + aACL restored";
+    assert_eq!(harness.state().solved_label(), name);
+    // The menu shows it (the combo box's button).
+    assert!(
+        harness.query_by_label(name).is_some() || harness.query_by_value(name).is_some(),
+        "the scenario menu does not show {name:?}"
+    );
+    // "reset": the scenario as it is.
+    harness.get_by_label("reset").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    harness.run();
+    assert!(!harness.state().state.in_mechanics(aacl));
+    assert_eq!(harness.state().solved_label(), "ACL-deficient");
+    // Restored again, then intact, then ACL-deficient: the restoration is gone.
+    harness.get_by_label("Restore aACL to mechanics").click();
+    harness.step();
+    harness.state_mut().wait_for_states();
+    pick(&mut harness, "intact");
+    assert_eq!(harness.state().solved_label(), "intact");
+    pick(&mut harness, "ACL-deficient");
+    assert_eq!(harness.state().solved_label(), "ACL-deficient");
+    let state = &harness.state().state;
+    assert!(!state.in_mechanics(aacl), "the hand-restored aACL survived");
+    assert!(
+        state
+            .trajectory
+            .states
+            .iter()
+            .all(|s| s.ligaments[aacl].force_n == 0.0)
+    );
+}
+
+/// One tension scale: the 3D view's lines, its legend and the exports' legend all run to
+/// [`TENSION_SCALE_MAX_N`] (on main the view used 500 N and a sequence its own fitted top),
+/// the legend's bar is the colormap, and the model's simplifications are written on the
+/// view.
+#[test]
+fn the_view_draws_the_one_tension_scale_and_the_model_note() {
+    use kneesim::export::content::{HeatmapQuantity, frames_of};
+    use kneesim::export::render::ColourScales;
+    use kneesim::render::scene::{MODEL_NOTE, TENSION_SCALE_MAX_N};
+    let mut harness = viewer();
+    harness.run();
+    let app = harness.state();
+    assert_eq!(Scene::from_model(&knee()).max_force_n, TENSION_SCALE_MAX_N);
+    let frames = frames_of(&knee(), &app.state.trajectory, HeatmapQuantity::Penetration).unwrap();
+    assert_eq!(
+        ColourScales::of_frames(&frames).max_force_n,
+        TENSION_SCALE_MAX_N
+    );
+    harness.get_by_label("ligament tension");
+    harness.get_by_label("250 N");
+    harness.get_by_label("slack");
+    harness.get_by_label("penetration");
+    harness.get_by_label("no contact");
+    harness.get_by_label(MODEL_NOTE);
+    let bars = harness.state().legend_bars().to_vec();
+    assert_eq!(bars.len(), 2, "heatmap and tension legends");
+    let image = harness.render().unwrap();
+    let tension = bars[1];
+    for k in [1, 8, 16, 24, 31] {
+        let t = (k as f32 + 0.5) / 32.0;
+        let x = tension.min.x + t * tension.width();
+        let p = image.get_pixel(x as u32, tension.center().y as u32).0;
+        let want = Colormap::Turbo.srgb8(t);
+        assert!(
+            (0..3).all(|c| p[c].abs_diff(want[c]) <= 3),
+            "legend at t = {t}: {p:?}, want {want:?}"
+        );
+    }
+    // Without a heatmap its legend goes.
+    harness.state_mut().state.heatmap = HeatmapQuantity::None;
+    harness.run();
+    assert_eq!(harness.state().legend_bars().len(), 1);
+    assert!(harness.query_by_label("no contact").is_none());
 }
 
 #[test]
@@ -893,7 +1345,7 @@ fn a_re_solve_keeps_the_run_before_as_a_faded_reference() {
     }
     assert_eq!(
         harness.state().state.reference.as_ref().unwrap().label,
-        "intact −aACL"
+        "intact + aACL removed"
     );
     // Another protocol has other steps: nothing to compare with, and an export into the
     // same directory leaves no earlier comparison behind.
@@ -1059,6 +1511,98 @@ fn export_buttons_write_their_files() {
         message.starts_with("CSV files: ") && !message.contains('\n'),
         "{message}"
     );
+}
+
+/// Exports carry their context and the view's camera: `view3d.png` has the 3D view's
+/// legends (one tension scale, drawn with the colormap) and lines (flexion, what was solved,
+/// the model's note); the PNG sequence is seen by the 3D view's camera, so orbiting changes
+/// it (on main it kept the last preset's, and `view3d.png` had no overlay).
+#[test]
+fn exports_carry_context_and_the_current_camera() {
+    use kneesim::export::overlay::{Overlay, rgb};
+    let mut harness = viewer_of(short_flexion(20.0, 10.0), true);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exports");
+    harness.state_mut().files.export_dir = out.display().to_string();
+    harness.state_mut().state.set_flexion_deg(-0.0);
+    harness.run();
+    assert_eq!(harness.state().state.picture_lines(), ["flexion 0.0°"]);
+    harness.get_by_label("flexion 0.0°");
+    harness.state_mut().state.set_step(2);
+    harness.run();
+    assert_eq!(
+        harness.state().state.picture_lines(),
+        ["flexion 20.0°", "step 2 of 0–4 · flexing"]
+    );
+
+    harness.get_by_label("PNG of 3D view").click();
+    wait_for_task(&mut harness, "PNG of the 3D view");
+    let view = image::open(out.join(VIEW_PNG)).unwrap().to_rgba8();
+    let legends = harness.state().state.legends();
+    assert_eq!(legends.len(), 2);
+    assert_eq!(legends[1].max, kneesim::render::scene::TENSION_SCALE_MAX_N);
+    // The legends' layout depends only on the image size: drawn on a blank to find them.
+    let mut blank = image::RgbaImage::new(view.width(), view.height());
+    let layout = Overlay {
+        lines: Vec::new(),
+        legends,
+    }
+    .draw(&mut blank);
+    for legend in &layout.legends {
+        let bar = legend.bar;
+        for i in [0, bar.width / 2, bar.width - 1] {
+            let t = i as f32 / (bar.width - 1) as f32;
+            assert_eq!(
+                rgb(&view, bar.x + i, bar.y + bar.height / 2),
+                Colormap::Turbo.srgb8(t),
+                "legend column {i}"
+            );
+        }
+    }
+    // Text at the top left: near-white ink where the 3D view has none.
+    let ink = (0..300)
+        .flat_map(|x| (0..120).map(move |y| (x, y)))
+        .filter(|&(x, y)| rgb(&view, x, y).iter().all(|&c| c > 200))
+        .count();
+    assert!(ink > 200, "{ink} pixels of text at the top left");
+
+    let sequence = |harness: &mut Harness<'static, ViewerApp>| {
+        harness.get_by_label("PNG sequence").click();
+        wait_for_task(harness, "PNG sequence");
+        image::open(out.join(FRAMES_DIR).join("frame_00002.png"))
+            .unwrap()
+            .to_rgba8()
+    };
+    let before = sequence(&mut harness);
+    harness.state_mut().state.orbit.orbit(0.8, 0.3);
+    harness.run();
+    let after = sequence(&mut harness);
+    let whole = egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(1280.0, 720.0));
+    let changed = count_changed(&before, &after, whole);
+    assert!(
+        changed > 20_000,
+        "orbiting changed {changed} pixels of the exported frame"
+    );
+}
+
+/// The export message is read whole: a long "written to DIR" wraps inside the window (on
+/// main it ran off its right edge).
+#[test]
+fn a_long_export_message_stays_in_the_window() {
+    let mut harness = viewer();
+    let message = format!(
+        "PNG of the 3D view written to /{}/view3d.png",
+        ["a-rather-long-directory-name"; 8].join("/")
+    );
+    harness.state_mut().files.message = Some(message.clone());
+    harness.run();
+    let rect = harness.get_by_label(&message).rect();
+    assert!(
+        rect.max.x <= SIZE[0],
+        "the message ends at x = {}",
+        rect.max.x
+    );
+    assert!(rect.height() > 20.0, "not wrapped: {rect:?}");
 }
 
 /// A viewer opened on a model directory never exports into it: the model's meshes and
@@ -1407,7 +1951,9 @@ fn importing_a_segmentation_runs_in_the_background() {
 #[test]
 fn laxity_protocol_and_scenario_file_from_the_menus() {
     let mut harness = viewer_of(short_flexion(30.0, 10.0), true);
-    harness.get_by_label("protocol").click();
+    harness
+        .get_by_role_and_label(Role::ComboBox, "protocol")
+        .click();
     harness.run();
     harness.get_by_label("drawer").click();
     harness.step();
@@ -1572,7 +2118,7 @@ fn painting_as_a_window_gives_the_screenshots_picture() {
         let mut app = ViewerApp::new(knee(), StateSource::prescribed(), Some(&rs), || {}).unwrap();
         app = app.with_flexion_deg(30.0);
         let image = screenshot(&mut app, &rs, 1024, 640).unwrap();
-        (image, app.scene_rect().unwrap())
+        (image, knee_rect(&app))
     });
     let [(predictable, rect), (as_window, window_rect)] = &shots;
     assert_eq!(rect, window_rect);

@@ -5,11 +5,13 @@
 
 use image::RgbaImage;
 
-use super::content::{FrameContent, HeatmapQuantity, frames_of};
+use super::content::{FrameContent, HeatmapQuantity, flexion_label, frames_of};
 use super::frames::{SequenceReport, SequenceTarget, write_sequence};
 use super::overlay::{Legend, Overlay};
 use crate::model::KneeModel;
-use crate::render::scene::{CARTILAGE_SRGB, SLACK_SRGB, Transform};
+use crate::render::scene::{
+    MODEL_NOTE, NO_CONTACT_SRGB, SLACK_SRGB, TENSION_SCALE_MAX_N, Transform,
+};
 use crate::render::{
     Antialiasing, Bounds, Camera, FrameState, GpuDevice, Material, Renderer, Scene, View,
 };
@@ -31,6 +33,12 @@ pub struct RenderSettings {
     pub ligaments: bool,
     /// What colours the tibial plates.
     pub heatmap: HeatmapQuantity,
+    /// The camera of every frame (the viewer's current one); `None`: `view`'s preset,
+    /// framing the whole sequence.
+    pub camera: Option<Camera>,
+    /// Overlay lines under each frame's flexion and step: what was solved (the protocol,
+    /// the knee's scenario), the same on every frame.
+    pub context: Vec<String>,
 }
 
 impl Default for RenderSettings {
@@ -43,12 +51,15 @@ impl Default for RenderSettings {
             overlay: true,
             ligaments: true,
             heatmap: HeatmapQuantity::Penetration,
+            camera: None,
+            context: Vec::new(),
         }
     }
 }
 
 /// The tops of the two colour scales, fixed for a whole sequence so that colours compare
-/// between frames.
+/// between frames: the tension's is the one scale of the 3D view too
+/// ([`TENSION_SCALE_MAX_N`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ColourScales {
     pub max_force_n: f32,
@@ -56,25 +67,21 @@ pub struct ColourScales {
     pub max_heatmap: f32,
 }
 
-/// Smallest scale tops: a sequence with no tension or no contact still gets a legend.
-const MIN_FORCE_N: f32 = 10.0;
-/// In the heatmap quantity's unit (0.1 mm, 0.1 MPa).
+/// Smallest heatmap scale top, so that a sequence with no contact still gets a legend: in
+/// the heatmap quantity's unit (0.1 mm, 0.1 MPa).
 const MIN_HEATMAP: f32 = 0.1;
 
 impl ColourScales {
-    /// The largest tension and heatmap value over `frames`, each rounded up to a round
-    /// number (1, 2, 2.5 or 5 × 10^k).
+    /// The one tension scale ([`TENSION_SCALE_MAX_N`]: not fitted to the frames, so that the
+    /// movie's colours are the 3D view's) and the largest heatmap value over `frames`,
+    /// rounded up to a round number (1, 2, 2.5 or 5 × 10^k).
     pub fn of_frames(frames: &[FrameContent]) -> ColourScales {
-        let max_force = frames
-            .iter()
-            .flat_map(|f| &f.ligament_forces_n)
-            .fold(0.0f64, |m, &v| m.max(v)) as f32;
         let max_heatmap = frames
             .iter()
             .flat_map(|f| f.heatmap.iter().flatten())
             .fold(0.0f32, |m, &v| m.max(v));
         ColourScales {
-            max_force_n: round_up(max_force.max(MIN_FORCE_N)),
+            max_force_n: TENSION_SCALE_MAX_N,
             max_heatmap: round_up(max_heatmap.max(MIN_HEATMAP)),
         }
     }
@@ -153,7 +160,7 @@ pub fn frame_state(
 ) -> FrameState {
     let mut state = FrameState::posed(model, &frame.poses, &frame.ligament_forces_n);
     for line in &mut state.ligaments {
-        line.visible = ligaments;
+        line.visible &= ligaments;
     }
     for compartment in Compartment::ALL {
         if let Some(i) = scene.mesh_index(compartment.structure().name()) {
@@ -166,22 +173,20 @@ pub fn frame_state(
     state
 }
 
-/// The overlay of one frame.
-pub fn frame_overlay(
-    frame: &FrameContent,
-    scales: &ColourScales,
-    settings: &RenderSettings,
-) -> Overlay {
+/// The colour legends of a picture with `heatmap` on the plates and, with `ligaments`, the
+/// ligaments coloured by tension, up to `scales`' tops: the exported frames' and the 3D
+/// view's, bottom-right, the heatmap's above the tension's.
+pub fn legends(heatmap: HeatmapQuantity, ligaments: bool, scales: &ColourScales) -> Vec<Legend> {
     let mut legends = Vec::new();
-    if settings.heatmap != HeatmapQuantity::None {
+    if heatmap != HeatmapQuantity::None {
         legends.push(Legend {
-            title: settings.heatmap.name().into(),
+            title: heatmap.name().into(),
             max: scales.max_heatmap,
-            unit: settings.heatmap.unit(),
-            swatch: Some(("no contact", CARTILAGE_SRGB)),
+            unit: heatmap.unit(),
+            swatch: Some(("no contact", NO_CONTACT_SRGB)),
         });
     }
-    if settings.ligaments {
+    if ligaments {
         legends.push(Legend {
             title: "ligament tension".into(),
             max: scales.max_force_n,
@@ -189,13 +194,23 @@ pub fn frame_overlay(
             swatch: Some(("slack", SLACK_SRGB)),
         });
     }
-    Overlay {
-        lines: vec![
-            format!("flexion {:.1}°", frame.flexion_deg),
-            frame.caption.clone(),
-        ],
-        legends,
-    }
+    legends
+}
+
+/// The overlay of one frame.
+pub fn frame_overlay(
+    frame: &FrameContent,
+    scales: &ColourScales,
+    settings: &RenderSettings,
+) -> Overlay {
+    let legends = legends(settings.heatmap, settings.ligaments, scales);
+    let mut lines = vec![
+        format!("flexion {}", flexion_label(frame.flexion_deg)),
+        frame.caption.clone(),
+    ];
+    lines.extend(settings.context.iter().cloned());
+    lines.push(MODEL_NOTE.to_string());
+    Overlay { lines, legends }
 }
 
 /// A renderer for one model's export: the scene uploaded once, one camera for the sequence.
@@ -209,7 +224,8 @@ pub struct FrameRenderer {
 }
 
 impl FrameRenderer {
-    /// Upload the model and frame the camera on all of `frames`.
+    /// Upload the model and frame the camera on all of `frames` (or take the settings'
+    /// camera).
     pub fn new(
         gpu: &GpuDevice,
         model: &KneeModel,
@@ -225,7 +241,9 @@ impl FrameRenderer {
             .collect();
         let bounds = sequence_bounds(&scene, &states)
             .ok_or_else(|| Error::invalid("the model's meshes have no vertices"))?;
-        let camera = Camera::preset(settings.view, &bounds, scene.lateral);
+        let camera = settings
+            .camera
+            .unwrap_or_else(|| Camera::preset(settings.view, &bounds, scene.lateral));
         Ok(FrameRenderer {
             renderer: Renderer::with_antialiasing(gpu, &scene, settings.antialiasing)?,
             scene,

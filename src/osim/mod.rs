@@ -199,8 +199,10 @@ const WRAP_CYLINDER_LENGTH_M: f64 = 0.5;
 /// Z) onto `axis`.
 fn cylinder_orientation(axis: [f64; 3]) -> [f64; 3] {
     let to = nalgebra::Vector3::from(axis).normalize();
-    let r = nalgebra::Rotation3::rotation_between(&nalgebra::Vector3::z(), &to)
-        .unwrap_or_else(|| nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI));
+    let r =
+        nalgebra::Rotation3::rotation_between(&nalgebra::Vector3::z(), &to).unwrap_or_else(|| {
+            nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::x_axis(), std::f64::consts::PI)
+        });
     body_fixed_xyz(&r)
 }
 
@@ -449,7 +451,12 @@ impl Export {
             // kneesim's wrap cylinders on this body (bodies are in model coordinates); the
             // path wraps around the nearer side, as quadrant "all" does.
             let _ = writeln!(w, r#"<WrapObjectSet name="wrapobjectset"><objects>"#);
-            for c in model.file.wraps.iter().filter(|c| body_name(c.body) == body) {
+            for c in model
+                .file
+                .wraps
+                .iter()
+                .filter(|c| body_name(c.body) == body)
+            {
                 let _ = writeln!(
                     w,
                     r#"<WrapCylinder name="{}"><xyz_body_rotation>{}</xyz_body_rotation><translation>{}</translation><quadrant>all</quadrant><radius>{}</radius><length>{}</length></WrapCylinder>"#,

@@ -76,6 +76,10 @@ pub struct LigamentLine {
     pub visible: bool,
 }
 
+/// The model's simplifications that show in its pictures, said on them (the 3D view, the
+/// exported PNG and every frame of a sequence): one string, to change with the model.
+pub const MODEL_NOTE: &str = "model: patella fixed to the femur · ligaments wrap over fitted cylinders, some still pass through bone";
+
 /// Axis-aligned bounds in world mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
@@ -115,8 +119,8 @@ impl Bounds {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
     pub meshes: Vec<SceneMesh>,
-    /// Tension at the top of the ligament colour scale (N): fixed for a whole sequence so
-    /// colours compare between frames.
+    /// Tension at the top of the ligament colour scale (N): [`TENSION_SCALE_MAX_N`] unless a
+    /// test says otherwise.
     pub max_force_n: f32,
     /// Drawn ligament width (mm).
     pub ligament_width_mm: f32,
@@ -127,12 +131,40 @@ pub struct Scene {
     pub lateral: [f32; 3],
 }
 
-/// Ivory bone colour, 8-bit sRGB.
+/// Ivory bone colour, 8-bit sRGB: a bone the scene does not name.
 pub const BONE_SRGB: [u8; 3] = [232, 222, 196];
+/// One tint per bone, 8-bit sRGB, so that the femur, tibia, fibula and patella are told
+/// apart where they meet: ivory, sage, blue-grey and peach, every pair ΔE*ab ≥ 13 (a clear
+/// but quiet difference: still bone-coloured), each ≥ 31 from the cartilage's blue and the
+/// no-contact grey.
+pub const BONE_TINTS_SRGB: [(&str, [u8; 3]); 4] = [
+    ("femur", [236, 224, 194]),
+    ("tibia", [200, 222, 200]),
+    ("fibula", [198, 208, 226]),
+    ("patella", [244, 202, 178]),
+];
+
+/// The colour of a bone mesh called `name` ([`BONE_TINTS_SRGB`], else [`BONE_SRGB`]).
+pub fn bone_srgb(name: &str) -> [u8; 3] {
+    BONE_TINTS_SRGB
+        .iter()
+        .find(|(bone, _)| *bone == name)
+        .map_or(BONE_SRGB, |(_, c)| *c)
+}
 /// Bluish cartilage colour, 8-bit sRGB.
 pub const CARTILAGE_SRGB: [u8; 3] = [110, 150, 215];
 /// Slack ligament colour, 8-bit sRGB: neutral grey.
 pub const SLACK_SRGB: [u8; 3] = [140, 140, 140];
+/// A heatmap's colour where there is no contact, 8-bit sRGB: a mid grey, which no colour of
+/// the colormap comes near (ΔE*ab ≥ 41), nor the cartilage's blue (38) or the bone (37), so
+/// that no contact is not read as low contact or as a plate without a heatmap.
+pub const NO_CONTACT_SRGB: [u8; 3] = [128, 128, 128];
+/// Top of the one ligament tension scale, N: the 3D view, the exported PNG, the PNG
+/// sequence and the movie all colour a ligament by force / this, so that one tension has
+/// one colour everywhere and between runs (an intact and an ACL-deficient knee). 250 N
+/// holds the passive-flexion and clinical-laxity forces of the embedded knee (the ALL and
+/// the PCL bundles reach 150–200 N); a larger force shows the top colour.
+pub const TENSION_SCALE_MAX_N: f32 = 250.0;
 /// Default background, 8-bit sRGB: dark slate, distinct from every material.
 pub const BACKGROUND_SRGB: [u8; 3] = [28, 32, 40];
 
@@ -140,7 +172,7 @@ impl Default for Scene {
     fn default() -> Self {
         Scene {
             meshes: Vec::new(),
-            max_force_n: 500.0,
+            max_force_n: TENSION_SCALE_MAX_N,
             ligament_width_mm: 3.0,
             background: BACKGROUND_SRGB,
             // Patient LPS world: +x is the patient's left, lateral for a left knee.
@@ -188,8 +220,8 @@ pub fn display_mesh(structure: Structure, mesh: &TriMesh) -> std::borrow::Cow<'_
 }
 
 impl Scene {
-    /// The scene of a knee model at its MRI pose: every structure's mesh, bones ivory,
-    /// cartilage and menisci bluish, each on its rigid body ([`bodies`]); a large thin
+    /// The scene of a knee model at its MRI pose: every structure's mesh, each bone its
+    /// tint ([`bone_srgb`]), cartilage and menisci bluish, each on its rigid body ([`bodies`]); a large thin
     /// structure that carries no heatmap drawn at [`DISPLAY_EDGE_MM`] ([`display_mesh`]).
     pub fn from_model(model: &KneeModel) -> Scene {
         use rayon::prelude::*;
@@ -283,8 +315,10 @@ impl FrameState {
 
     /// The femur and tibia at `poses` (the patella, which has no joint of its own in the
     /// tibiofemoral model, rides with the femur), each ligament drawn along its path (wrapped
-    /// over bone where the model wraps it) with its bodies, with tension `ligament_forces_n[i]` for the
-    /// model's ligament `i` (slack where missing).
+    /// over bone where the model wraps it) with its bodies, with tension
+    /// `ligament_forces_n[i]` for the model's ligament `i` (slack where missing). A ligament
+    /// out of the mechanics (a rupture: `enabled` false) is not drawn: the picture is the
+    /// knee that is solved.
     pub fn posed(model: &KneeModel, poses: &BodyPoses, ligament_forces_n: &[f64]) -> FrameState {
         let ligaments = model
             .file
@@ -302,7 +336,7 @@ impl FrameState {
                         from: f32s(&pair[0]),
                         to: f32s(&pair[1]),
                         force_n,
-                        visible: true,
+                        visible: ligament.enabled,
                     })
                     .collect::<Vec<_>>()
             })
@@ -356,6 +390,21 @@ mod tests {
         // Translation in the last column; x maps to y.
         assert_eq!(m[3][..3], [1.0, 2.0, 3.0]);
         assert!((m[0][1] - 1.0).abs() < 1e-6 && m[0][0].abs() < 1e-6);
+    }
+
+    #[test]
+    fn each_bone_has_its_own_tint() {
+        use crate::render::colormap::delta_e76;
+        for (i, (a, ca)) in BONE_TINTS_SRGB.iter().enumerate() {
+            assert_eq!(bone_srgb(a), *ca);
+            for (b, cb) in &BONE_TINTS_SRGB[i + 1..] {
+                assert!(delta_e76(*ca, *cb) >= 13.0, "{a} and {b}");
+            }
+            for other in [CARTILAGE_SRGB, NO_CONTACT_SRGB] {
+                assert!(delta_e76(*ca, other) >= 31.0, "{a} and {other:?}");
+            }
+        }
+        assert_eq!(bone_srgb("sesamoid"), BONE_SRGB);
     }
 
     #[test]

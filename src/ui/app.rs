@@ -16,7 +16,7 @@ use eframe::egui_wgpu::RenderState;
 use egui::{Key, Modifiers};
 
 use super::choice::{ProtocolChoice, Scenario};
-use super::controls::playback_controls;
+use super::controls::{group_heading, playback_controls, view_controls};
 use super::exports::ExportInput;
 use super::files::{ExportKind, FilesPanel};
 use super::ligaments::{MechanicsChange, ligament_list};
@@ -111,6 +111,12 @@ impl ViewerApp {
         if let Some(flexion) = start.flexion_deg {
             self = self.with_flexion_deg(flexion);
         }
+        if let Some(step) = start.step {
+            self.run.show_step(&mut self.state, step);
+        }
+        if let Some(view) = start.view {
+            self.state.set_view(view);
+        }
         if let Some(scenario) = start.then_scenario {
             self.protocol_menu.remember_scenario(&scenario);
             self.run.choose_after_run(&mut self.state, scenario);
@@ -177,6 +183,22 @@ impl ViewerApp {
     /// Where the 3D view was last drawn (points), `None` before the first frame.
     pub fn scene_rect(&self) -> Option<egui::Rect> {
         self.view.rect()
+    }
+
+    /// What the pointer was last over in the 3D view (a ligament, a structure).
+    pub fn hovered(&self) -> Option<super::pick::Picked> {
+        self.view.hovered()
+    }
+
+    /// Where the 3D view's colour legends' bars were last painted (points).
+    pub fn legend_bars(&self) -> &[egui::Rect] {
+        self.view.legend_bars()
+    }
+
+    /// The knee the states solve, as one name: the scenario with the ligaments removed or
+    /// restored by hand ("ACL-deficient + aACL restored").
+    pub fn solved_label(&self) -> String {
+        self.run.solved_label()
     }
 
     /// Frames the 3D view has actually drawn (unchanged frames are not redrawn).
@@ -265,27 +287,33 @@ impl ViewerApp {
         egui::CentralPanel::no_frame().show(ui, |ui| self.view.ui(ui, &mut self.state));
     }
 
-    /// The top panel: playback, then the protocol menus beside the status line.
+    /// The top panel, grouped and read left to right: what is simulated (protocol, scenario,
+    /// the status line), how it is viewed (camera, heatmap), playback (play, speed, step),
+    /// then the flexion across the whole width.
     fn controls(&mut self, ui: &mut egui::Ui) {
-        playback_controls(ui, &mut self.state);
         let request = ui
             .horizontal(|ui| {
+                group_heading(ui, "simulate");
                 let request = self.protocol_menu.ui(ui, &self.run);
                 ui.separator();
                 self.status.ui(ui, &self.state);
                 request
             })
             .inner;
+        ui.horizontal(|ui| view_controls(ui, &mut self.state));
+        playback_controls(ui, &mut self.state);
         match request {
             Some(MenuRequest::Solve(protocol, scenario)) => self.choose(protocol, scenario),
             Some(MenuRequest::Failed(message)) => self.files.message = Some(message),
+            Some(MenuRequest::ResetOverrides) => self.run.reset_overrides(&mut self.state),
             None => {}
         }
     }
 
-    /// Space plays and pauses, arrows step the flexion, 1–6 pick camera presets. The keys
-    /// are consumed first so that no focused widget also acts on them — except while a text
-    /// field (a slider's typed value) has the keyboard.
+    /// Space plays and pauses, arrows step the flexion (one step per press, however many
+    /// arrive in one frame), 1–6 pick camera presets. The keys are consumed first so that no
+    /// focused widget also acts on them — except while a text field (a slider's typed value)
+    /// has the keyboard.
     fn keyboard(&mut self, ctx: &egui::Context) {
         if ctx.egui_wants_keyboard_input() {
             return;
@@ -294,15 +322,12 @@ impl ViewerApp {
             if input.consume_key(Modifiers::NONE, Key::Space) {
                 self.state.toggle_play();
             }
-            if input.consume_key(Modifiers::NONE, Key::ArrowRight)
-                || input.consume_key(Modifiers::NONE, Key::ArrowUp)
-            {
-                self.state.step_flexion(1);
-            }
-            if input.consume_key(Modifiers::NONE, Key::ArrowLeft)
-                || input.consume_key(Modifiers::NONE, Key::ArrowDown)
-            {
-                self.state.step_flexion(-1);
+            let mut count = |key| input.count_and_consume_key(Modifiers::NONE, key) as i32;
+            let steps = count(Key::ArrowRight) + count(Key::ArrowUp)
+                - count(Key::ArrowLeft)
+                - count(Key::ArrowDown);
+            if steps != 0 {
+                self.state.step_flexion(steps);
             }
             for (key, view) in PRESET_KEYS {
                 if input.consume_key(Modifiers::NONE, key) {
@@ -379,6 +404,14 @@ fn export_input(
         camera: state.camera(),
         view_size_px,
         preset: state.preset,
+        lines: state.picture_lines(),
+        context: vec![format!(
+            "{} · {} · {} knee",
+            run.protocol_label(),
+            run.solved_label(),
+            state.model.file.side.name()
+        )],
+        legends: state.legends(),
         heatmap: state.heatmap,
         summary: serde_json::json!({
             "kneesim_version": env!("CARGO_PKG_VERSION"),

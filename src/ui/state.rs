@@ -5,15 +5,20 @@ use std::sync::{Arc, Mutex};
 
 use nalgebra::{Point3, Vector3};
 
+use super::pick::Picked;
 use super::source::{flexion_range_deg, state_at_flexion};
 use crate::Result;
-pub use crate::export::content::HeatmapQuantity;
+use crate::export::content::flexion_label;
+pub use crate::export::content::{HeatmapQuantity, load_label};
+use crate::export::overlay::Legend;
+use crate::export::render::{ColourScales, legends};
 use crate::mechanics::contact::{Compartment, DepthRate, PatchContact, TibiofemoralContact};
-use crate::model::{KneeModel, Side};
-use crate::protocol::laxity::{ClinicalLoad, LoadAxis};
+use crate::model::KneeModel;
+use crate::render::camera::{ANTERIOR, SUPERIOR};
+use crate::render::scene::TENSION_SCALE_MAX_N;
 use crate::render::{Bounds, Camera, FrameState, OrbitCamera, Scene, View};
 use crate::state::BodyPoses;
-use crate::state::{ExternalLoad, ModelFrames, State};
+use crate::state::{ModelFrames, State};
 use crate::trajectory::Trajectory;
 
 /// A named group of ligament bundles with one checkbox (paper §2.3.1's fifteen bundles).
@@ -46,6 +51,30 @@ pub const LIGAMENT_GROUPS: [LigamentGroup; 5] = [
         members: &["OPL", "APL", "mCAP", "lCAP"],
     },
 ];
+
+/// The full name of a bundle the paper names (paper §2.3.1 and its Figure 4: the cruciates
+/// as double bundles, the oblique and deep MCL each anterior and posterior, the capsule
+/// medial and lateral), `None` for a name it does not.
+pub fn ligament_full_name(name: &str) -> Option<&'static str> {
+    Some(match name {
+        "aACL" => "anterior bundle of the anterior cruciate ligament",
+        "pACL" => "posterior bundle of the anterior cruciate ligament",
+        "aPCL" => "anterior bundle of the posterior cruciate ligament",
+        "pPCL" => "posterior bundle of the posterior cruciate ligament",
+        "dMCLa" => "deep medial collateral ligament, anterior bundle",
+        "dMCLp" => "deep medial collateral ligament, posterior bundle",
+        "oMCLa" => "oblique medial collateral ligament, anterior bundle",
+        "oMCLp" => "oblique medial collateral ligament, posterior bundle",
+        "sMCL" => "superficial medial collateral ligament",
+        "LCL" => "lateral collateral ligament",
+        "ALL" => "anterolateral ligament",
+        "OPL" => "oblique popliteal ligament",
+        "APL" => "arcuate popliteal ligament",
+        "mCAP" => "medial capsule",
+        "lCAP" => "lateral capsule",
+        _ => return None,
+    })
+}
 
 /// The contact model the heatmap is computed with, at the pose shown, and its last result:
 /// every state — solved, interpolated between steps, or read from a simulation's CSV files,
@@ -84,8 +113,8 @@ pub const ARROW_STEP_DEG: f64 = 1.0;
 /// A finished run kept to compare the current one with.
 #[derive(Debug, Clone)]
 pub struct ReferenceRun {
-    /// What was solved: the scenario, with the ligaments taken out of (−) or put back into
-    /// (+) the mechanics by hand (`intact −aACL`).
+    /// What was solved: the scenario, with the ligaments taken out of or put back into the
+    /// mechanics by hand ([`super::run::knee_label`]: "intact + aACL removed").
     pub label: String,
     pub states: Vec<State>,
 }
@@ -370,9 +399,32 @@ impl ViewerState {
             .collect()
     }
 
-    /// `Some(visible)` when every member of `group` is alike, `None` when mixed or empty.
+    /// Whether ligament `i` is in the mechanics of the knee solved (not removed: a
+    /// rupture, by the scenario or by hand).
+    pub fn in_mechanics(&self, i: usize) -> bool {
+        self.model.file.ligaments.get(i).is_some_and(|l| l.enabled)
+    }
+
+    /// Whether ligament `i` is drawn: shown by its checkbox and in the mechanics.
+    pub fn ligament_shown(&self, i: usize) -> bool {
+        self.ligament_visible[i] && self.in_mechanics(i)
+    }
+
+    /// Whether any member of `group` is in the mechanics.
+    pub fn group_in_mechanics(&self, group: &LigamentGroup) -> bool {
+        self.group_members(group)
+            .into_iter()
+            .any(|i| self.in_mechanics(i))
+    }
+
+    /// `Some(visible)` when every member of `group` in the mechanics is alike, `None` when
+    /// mixed or none is in the mechanics.
     pub fn group_visible(&self, group: &LigamentGroup) -> Option<bool> {
-        let members = self.group_members(group);
+        let members: Vec<usize> = self
+            .group_members(group)
+            .into_iter()
+            .filter(|&i| self.in_mechanics(i))
+            .collect();
         let first = self.ligament_visible[*members.first()?];
         members
             .iter()
@@ -380,9 +432,13 @@ impl ViewerState {
             .then_some(first)
     }
 
+    /// Show or hide every member of `group` in the mechanics (a removed member keeps its
+    /// setting for when it is restored).
     pub fn set_group_visible(&mut self, group: &LigamentGroup, visible: bool) {
         for i in self.group_members(group) {
-            self.ligament_visible[i] = visible;
+            if self.in_mechanics(i) {
+                self.ligament_visible[i] = visible;
+            }
         }
     }
 
@@ -420,6 +476,33 @@ impl ViewerState {
         self.orbit.camera()
     }
 
+    /// The side badge of the 3D view: "RIGHT knee" or "LEFT knee".
+    pub fn side_badge(&self) -> String {
+        format!("{} knee", self.model.file.side.name().to_uppercase())
+    }
+
+    /// The orientation marker: where anterior, posterior, medial, lateral, superior and
+    /// inferior point on screen with the current camera, as (letter, [x right, y down]); a
+    /// direction in the image plane has length 1, one along the line of sight 0.
+    pub fn orientation_marker(&self) -> [(&'static str, [f32; 2]); 6] {
+        let camera = self.camera();
+        let forward = (Vector3::from(camera.target) - Vector3::from(camera.eye)).normalize();
+        let right = forward.cross(&Vector3::from(camera.up)).normalize();
+        let up = right.cross(&forward);
+        let anterior = Vector3::from(ANTERIOR);
+        let superior = Vector3::from(SUPERIOR);
+        let lateral = Vector3::from(self.lateral);
+        let on_screen = |d: Vector3<f32>| [d.dot(&right), -d.dot(&up)];
+        [
+            ("A", on_screen(anterior)),
+            ("P", on_screen(-anterior)),
+            ("M", on_screen(-lateral)),
+            ("L", on_screen(lateral)),
+            ("S", on_screen(superior)),
+            ("I", on_screen(-superior)),
+        ]
+    }
+
     /// What the renderer draws now: the bodies at the current pose, each visible ligament
     /// coloured by its current tension, the heatmap on the tibial plates.
     pub fn frame_state(&self) -> FrameState {
@@ -442,6 +525,48 @@ impl ViewerState {
         frame
     }
 
+    /// The colour legends of what the 3D view shows: the heatmap's scale (the slider's top)
+    /// and, with any ligament drawn, the one tension scale ([`TENSION_SCALE_MAX_N`]), as
+    /// on the exports ([`legends`]).
+    pub fn legends(&self) -> Vec<Legend> {
+        let scales = ColourScales {
+            max_force_n: TENSION_SCALE_MAX_N,
+            max_heatmap: self.heatmap_max().unwrap_or(1.0),
+        };
+        let any_ligament = (0..self.ligament_visible.len()).any(|i| self.ligament_shown(i));
+        legends(self.heatmap, any_ligament, &scales)
+    }
+
+    /// The overlay lines of a picture of the state shown: its flexion and, at a computed
+    /// step, the step (numbered from 0) with its phase, and the load when there is one.
+    pub fn picture_lines(&self) -> Vec<String> {
+        let mut lines = vec![format!("flexion {}", flexion_label(self.flexion_deg))];
+        let shown = self
+            .step
+            .and_then(|i| self.trajectory.states.get(i).map(|s| (i, s)));
+        if let Some((i, s)) = shown {
+            let last = self.trajectory.states.len() - 1;
+            lines.push(format!("step {i} of 0–{last} · {}", s.phase.name()));
+        }
+        if let Some(state) = self.current().filter(|s| !s.load.is_zero()) {
+            lines.push(format!(
+                "load: {}",
+                load_label(&state.load, self.model.file.side)
+            ));
+        }
+        lines
+    }
+
+    /// The top of the current heatmap quantity's scale, in its unit (`None` without a
+    /// heatmap).
+    pub fn heatmap_max(&self) -> Option<f32> {
+        match self.heatmap {
+            HeatmapQuantity::None => None,
+            HeatmapQuantity::Penetration => Some(self.heatmap_max_mm),
+            HeatmapQuantity::Pressure => Some(self.heatmap_max_mpa),
+        }
+    }
+
     /// The top of the current heatmap quantity's scale, with its unit (`None` without a
     /// heatmap).
     pub fn heatmap_max_mut(&mut self) -> Option<(&mut f32, &'static str)> {
@@ -457,11 +582,7 @@ impl ViewerState {
     /// top of its scale is 1 (the renderer maps 0..1 onto the colormap for cartilage,
     /// `Scene::from_model`); `None` without a heatmap or a contact model.
     pub fn heatmap_at(&self, poses: &BodyPoses) -> Option<[Vec<f32>; 2]> {
-        let top = match self.heatmap {
-            HeatmapQuantity::None => return None,
-            HeatmapQuantity::Penetration => self.heatmap_max_mm,
-            HeatmapQuantity::Pressure => self.heatmap_max_mpa,
-        };
+        let top = self.heatmap_max()?;
         let scale = 1.0 / top.max(1e-6);
         let mut guard = self.heatmap_fields.lock().ok()?;
         let fields = guard.as_mut()?;
@@ -480,41 +601,41 @@ impl ViewerState {
         }))
     }
 
-    /// Hide the line segments of hidden ligaments.
+    /// Hide the line segments of hidden ligaments (a ligament out of the mechanics is
+    /// hidden already, [`FrameState::posed`]).
     fn hide_ligaments(&self, frame: &mut FrameState) {
         for line in &mut frame.ligaments {
-            line.visible = self
+            line.visible &= self
                 .ligament_visible
                 .get(line.ligament)
                 .copied()
                 .unwrap_or(true);
         }
     }
-}
 
-/// An external load in clinical words, e.g. "anterior 67.0 N" or "valgus 5.00 N·m"
-/// ([`ClinicalLoad`]'s side-independent signs, the directions of [`LoadAxis::directions`]),
-/// "none" without load. Forces in N, moments in N·m (1 N·m = 1000 N·mm).
-pub fn load_label(load: &ExternalLoad, side: Side) -> String {
-    let clinical = ClinicalLoad::from_external(load, side);
-    let parts: Vec<String> = LoadAxis::ALL
-        .iter()
-        .filter_map(|axis| {
-            let value = axis.component(&clinical);
-            if value == 0.0 {
-                return None;
+    /// What the 3D view says of the ligament or structure under the pointer: its full name
+    /// and, for a ligament, its force, strain and length now.
+    pub fn picked_text(&self, picked: Picked, scene: &Scene) -> String {
+        match picked {
+            Picked::Ligament(i) => {
+                let name = &self.trajectory.ligaments[i];
+                let full = ligament_full_name(name).unwrap_or(name.as_str());
+                let sample = self.current().and_then(|s| s.ligaments.get(i).copied());
+                match sample {
+                    Some(l) => format!(
+                        "{name}: {full}\n{:.1} N · strain {:.1} % · length {:.1} mm",
+                        l.force_n,
+                        100.0 * l.strain,
+                        l.length_mm
+                    ),
+                    None => format!("{name}: {full}"),
+                }
             }
-            let direction = axis.directions()[usize::from(value < 0.0)];
-            Some(if axis.is_rotational() {
-                format!("{direction} {:.2} N·m", value.abs() / 1000.0)
-            } else {
-                format!("{direction} {:.1} N", value.abs())
-            })
-        })
-        .collect();
-    if parts.is_empty() {
-        "none".into()
-    } else {
-        parts.join(", ")
+            Picked::Structure(m) => scene
+                .meshes
+                .get(m)
+                .map(|mesh| mesh.name.replace('_', " "))
+                .unwrap_or_default(),
+        }
     }
 }

@@ -2,14 +2,19 @@
 //! panels leave, orbited by dragging and zoomed by scrolling; and the panels' opaque
 //! background around it ([`view3d`](super::view3d) says why).
 
+use std::sync::Arc;
+
 use eframe::egui;
 use eframe::egui_wgpu::RenderState;
 use std::io::Write as _;
 
+use super::pick::{Picked, pick};
 use super::state::ViewerState;
 use super::view3d::{INTERACTIVE_SCALE, SceneView};
 use crate::Result;
-use crate::render::Scene;
+use crate::export::overlay::{Legend, TEXT_SRGB, format_value};
+use crate::render::scene::MODEL_NOTE;
+use crate::render::{Camera, Colormap, FrameState, Scene};
 
 /// Orbit per dragged point, radians.
 const ORBIT_RAD_PER_POINT: f32 = 0.01;
@@ -25,18 +30,28 @@ pub struct ViewPanel {
     /// Where the view was last drawn, points, and its size in pixels.
     rect: Option<egui::Rect>,
     size_px: [u32; 2],
+    /// Where each legend's colour bar was last painted (points), heatmap's first.
+    legend_bars: Vec<egui::Rect>,
+    /// The scene drawn, for picking what is under the pointer.
+    scene: Arc<Scene>,
+    /// The last pick: where the pointer was (points in the view), what was seen and what
+    /// lay there (picked again only when one of them changes).
+    hovered: Option<(egui::Pos2, Camera, FrameState, Option<Picked>)>,
 }
 
 impl ViewPanel {
     /// `scene` uploaded to `render_state`'s device (`None`: no 3D view).
-    pub fn new(render_state: Option<&RenderState>, scene: &Scene) -> Result<ViewPanel> {
+    pub fn new(render_state: Option<&RenderState>, scene: &Arc<Scene>) -> Result<ViewPanel> {
         Ok(ViewPanel {
             view: render_state
                 .map(|rs| SceneView::new(rs, scene))
                 .transpose()?,
+            scene: scene.clone(),
+            hovered: None,
             error: None,
             rect: None,
             size_px: [1280, 720],
+            legend_bars: Vec::new(),
         })
     }
 
@@ -53,6 +68,17 @@ impl ViewPanel {
     /// The view's size on screen, pixels (what an export of it renders).
     pub fn size_px(&self) -> [u32; 2] {
         self.size_px
+    }
+
+    /// Where each colour legend's bar was last painted (points): the heatmap's (when shown)
+    /// above the tension's.
+    pub fn legend_bars(&self) -> &[egui::Rect] {
+        &self.legend_bars
+    }
+
+    /// What the pointer was last over in the view.
+    pub fn hovered(&self) -> Option<Picked> {
+        self.hovered.as_ref().and_then(|(_, _, _, picked)| *picked)
     }
 
     /// Frames the view has actually drawn (unchanged frames are not redrawn).
@@ -90,16 +116,39 @@ impl ViewPanel {
                 state.orbit.zoom((1.0 + ZOOM_PER_POINT).powf(-scroll));
             }
         }
-        let Some(view) = &mut self.view else {
+        if self.view.is_none() {
             ui.put(rect, egui::Label::new("no GPU adapter: no 3D view"));
             return;
-        };
+        }
         // Dragging (the slider, the view) or playing: a quarter of the pixels (view3d).
         let interactive = state.playback.playing || ui.input(|i| i.pointer.any_down());
         let scale = if interactive { INTERACTIVE_SCALE } else { 1.0 };
         let frame = state.frame_state();
-        match view.show(ui, rect, &frame, &state.camera(), scale) {
-            Ok(()) => self.error = None,
+        let camera = state.camera();
+        // Hovering (not dragging) names what is under the pointer.
+        let pointer = response
+            .hover_pos()
+            .filter(|_| !ui.input(|i| i.pointer.any_down()));
+        match pointer.and_then(|p| self.pick(&frame, &camera, rect, p)) {
+            Some(picked) => {
+                let text = state.picked_text(picked, &self.scene);
+                response.on_hover_ui_at_pointer(|ui| {
+                    ui.label(text);
+                });
+            }
+            None if pointer.is_none() => self.hovered = None,
+            None => {}
+        }
+        let Some(view) = &mut self.view else {
+            return;
+        };
+        match view.show(ui, rect, &frame, &camera, scale) {
+            Ok(()) => {
+                self.error = None;
+                self.legend_bars = paint_legends(ui, rect, &state.legends());
+                paint_note(ui, rect);
+                paint_orientation(ui, rect, state);
+            }
             Err(e) => {
                 let message = format!("3D view: {e}");
                 if self.error.as_ref() != Some(&message) {
@@ -135,6 +184,205 @@ impl ViewPanel {
             }
         }
     }
+}
+
+impl ViewPanel {
+    /// What lies under `pointer` (points) in the view `rect` showing `frame` seen by
+    /// `camera`, picked again only when the pointer, the camera or the frame changed.
+    fn pick(
+        &mut self,
+        frame: &FrameState,
+        camera: &Camera,
+        rect: egui::Rect,
+        pointer: egui::Pos2,
+    ) -> Option<Picked> {
+        let at = (pointer - rect.min).to_pos2();
+        if let Some((p, c, f, picked)) = &self.hovered
+            && *p == at
+            && c == camera
+            && f == frame
+        {
+            return *picked;
+        }
+        let picked = pick(
+            &self.scene,
+            frame,
+            &frame
+                .ligaments
+                .iter()
+                .map(|l| l.ligament)
+                .collect::<Vec<_>>(),
+            camera,
+            [rect.width(), rect.height()],
+            [at.x, at.y],
+        );
+        self.hovered = Some((at, *camera, frame.clone(), picked));
+        picked
+    }
+}
+
+/// Legend panel width, bar height and row height, points.
+const LEGEND_WIDTH: f32 = 180.0;
+const LEGEND_BAR_HEIGHT: f32 = 12.0;
+const LEGEND_ROW: f32 = 16.0;
+/// Segments of a painted colour bar: a 5 px step on a 160 px bar, each segment Colormap's
+/// colour at its centre.
+const LEGEND_SEGMENTS: usize = 32;
+/// Margin between the view's edge and its overlays, points.
+const OVERLAY_MARGIN: f32 = 8.0;
+
+fn color32([r, g, b]: [u8; 3]) -> egui::Color32 {
+    egui::Color32::from_rgb(r, g, b)
+}
+
+/// A small label in `rect`, from its left edge (its text is what the tests and screen
+/// readers find).
+fn overlay_label(ui: &mut egui::Ui, rect: egui::Rect, text: &str) {
+    overlay_label_aligned(
+        ui,
+        rect,
+        text,
+        egui::Layout::left_to_right(egui::Align::Center),
+    );
+}
+
+/// A small label in `rect`, laid out by `layout` (e.g. from its right edge).
+fn overlay_label_aligned(ui: &mut egui::Ui, rect: egui::Rect, text: &str, layout: egui::Layout) {
+    ui.scope_builder(egui::UiBuilder::new().max_rect(rect).layout(layout), |ui| {
+        ui.add(
+            egui::Label::new(egui::RichText::new(text).small().color(color32(TEXT_SRGB)))
+                .selectable(false)
+                .extend(),
+        );
+    });
+}
+
+/// Paint `legends` stacked upwards from the bottom-right corner of `view`, laid out as on
+/// the exports (title, colour bar, its ends, the off-scale swatch) but straight on the view's
+/// dark background: no translucent panel, whose blended pixels cost every frame on a CPU
+/// rasteriser (about 70 ns a pixel on lavapipe, view3d: ~2 ms for the two panels); returns
+/// the bars' rectangles.
+fn paint_legends(ui: &mut egui::Ui, view: egui::Rect, legends: &[Legend]) -> Vec<egui::Rect> {
+    let painter = ui.painter().clone();
+    let pad = 6.0;
+    let mut bottom = view.max.y - OVERLAY_MARGIN;
+    let mut bars = Vec::new();
+    for legend in legends.iter().rev() {
+        let rows = if legend.swatch.is_some() { 3.0 } else { 2.0 };
+        let height = rows * LEGEND_ROW + LEGEND_BAR_HEIGHT + 2.0 * pad;
+        let panel = egui::Rect::from_min_size(
+            egui::pos2(view.max.x - OVERLAY_MARGIN - LEGEND_WIDTH, bottom - height),
+            egui::vec2(LEGEND_WIDTH, height),
+        );
+        let left = panel.min.x + pad;
+        let inner_width = LEGEND_WIDTH - 2.0 * pad;
+        let row = |top: f32| {
+            egui::Rect::from_min_size(egui::pos2(left, top), egui::vec2(inner_width, LEGEND_ROW))
+        };
+        let mut top = panel.min.y + pad;
+        overlay_label(ui, row(top), &legend.title);
+        top += LEGEND_ROW;
+        let bar = egui::Rect::from_min_size(
+            egui::pos2(left, top),
+            egui::vec2(inner_width, LEGEND_BAR_HEIGHT),
+        );
+        let step = bar.width() / LEGEND_SEGMENTS as f32;
+        for k in 0..LEGEND_SEGMENTS {
+            let t = (k as f32 + 0.5) / LEGEND_SEGMENTS as f32;
+            let segment = egui::Rect::from_min_size(
+                egui::pos2(bar.min.x + k as f32 * step, bar.min.y),
+                egui::vec2(step, bar.height()),
+            );
+            painter.rect_filled(segment, 0.0, color32(Colormap::Turbo.srgb8(t)));
+        }
+        bars.push(bar);
+        top += LEGEND_BAR_HEIGHT;
+        let ends = row(top);
+        overlay_label(ui, ends, "0");
+        let max_label = format!("{} {}", format_value(legend.max), legend.unit);
+        overlay_label_aligned(
+            ui,
+            ends,
+            &max_label,
+            egui::Layout::right_to_left(egui::Align::Center),
+        );
+        top += LEGEND_ROW;
+        if let Some((label, color)) = legend.swatch {
+            let swatch = egui::Rect::from_min_size(
+                egui::pos2(left, top + 3.0),
+                egui::vec2(LEGEND_ROW - 6.0, LEGEND_ROW - 6.0),
+            );
+            painter.rect_filled(swatch, 0.0, color32(color));
+            let text = row(top).with_min_x(left + LEGEND_ROW);
+            overlay_label(ui, text, label);
+        }
+        bottom = panel.min.y - OVERLAY_MARGIN;
+    }
+    bars.reverse();
+    bars
+}
+
+/// Length of the orientation marker's arms, points, and where its centre sits from the
+/// view's top-left corner.
+const MARKER_ARM: f32 = 22.0;
+const MARKER_CENTRE: egui::Vec2 = egui::vec2(44.0, 72.0);
+
+/// The side badge ("RIGHT knee") at the top-left of `view`, and below it the orientation
+/// marker: an arm towards each anatomical direction on screen, lettered A, P, M, L, S, I
+/// (a direction along the line of sight has no arm).
+fn paint_orientation(ui: &mut egui::Ui, view: egui::Rect, state: &ViewerState) {
+    let badge = egui::Rect::from_min_size(
+        view.min + egui::vec2(OVERLAY_MARGIN, OVERLAY_MARGIN),
+        egui::vec2(160.0, 22.0),
+    );
+    ui.scope_builder(
+        egui::UiBuilder::new()
+            .max_rect(badge)
+            .layout(egui::Layout::left_to_right(egui::Align::Center)),
+        |ui| {
+            ui.add(
+                egui::Label::new(
+                    egui::RichText::new(state.side_badge())
+                        .strong()
+                        .size(16.0)
+                        .color(color32(TEXT_SRGB)),
+                )
+                .selectable(false),
+            );
+        },
+    );
+    let painter = ui.painter();
+    let centre = view.min + MARKER_CENTRE;
+    let stroke = egui::Stroke::new(1.5, color32(TEXT_SRGB));
+    for (letter, [x, y]) in state.orientation_marker() {
+        let arm = egui::vec2(x, y);
+        if arm.length() < 0.3 {
+            continue;
+        }
+        painter.line_segment([centre, centre + MARKER_ARM * arm], stroke);
+        painter.text(
+            centre + (MARKER_ARM + 8.0) * arm,
+            egui::Align2::CENTER_CENTER,
+            letter,
+            egui::FontId::proportional(12.0),
+            color32(TEXT_SRGB),
+        );
+    }
+}
+
+/// The model's simplifications ([`MODEL_NOTE`]) along the bottom-left of `view`.
+fn paint_note(ui: &mut egui::Ui, view: egui::Rect) {
+    let rect = egui::Rect::from_min_max(
+        egui::pos2(
+            view.min.x + OVERLAY_MARGIN,
+            view.max.y - OVERLAY_MARGIN - LEGEND_ROW,
+        ),
+        egui::pos2(
+            view.max.x - 2.0 * OVERLAY_MARGIN - LEGEND_WIDTH,
+            view.max.y - OVERLAY_MARGIN,
+        ),
+    );
+    overlay_label(ui, rect, MODEL_NOTE);
 }
 
 /// The parts of `outer` around `inner` (which lies inside it): the full-width bands above
