@@ -827,11 +827,10 @@ fn knee_ligaments_are_grey_when_slack_and_colormapped_when_taut() {
     let (mut slack, mut taut) = (0, 0);
     for frame in frames {
         let all = FrameState::posed(knee(), &frame.poses, &frame.ligament_forces_n);
-        let mut segment = 0;
         for (i, ligament) in knee().file.ligaments.iter().enumerate() {
             let force_n = frame.ligament_forces_n[i];
-            let line = all.ligaments[segment];
-            segment += ligament.path.len() - 1;
+            // Its first segment (a wrapped path is drawn as many).
+            let line = *all.ligaments.iter().find(|l| l.ligament == i).unwrap();
             let alone = FrameState {
                 ligaments: vec![line],
                 ..FrameState::default()

@@ -36,8 +36,10 @@ use std::f64::consts::TAU;
 /// fraction of the previous move, and four leave them within ~1e-6 mm on the knee's chains.
 pub const CHAIN_SWEEPS: usize = 4;
 
-/// Arc samples drawn per radian of wrap (one every ~6°), at least one.
-const SAMPLES_PER_RADIAN: f64 = 10.0;
+/// Arc samples per radian of wrap (one every ~1.4°): the polyline's chords are shorter than
+/// the helix by a relative θ²/24 per chord, 3 × 10⁻⁵, well under a micrometre on a knee's
+/// wraps, so a drawn or exported path is as long as the solver's.
+const SAMPLES_PER_RADIAN: f64 = 40.0;
 
 /// An infinite circular cylinder: a point on its axis, the axis, the radius.
 #[derive(Debug, Clone, Copy, PartialEq)]

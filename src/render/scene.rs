@@ -78,7 +78,8 @@ pub struct LigamentLine {
 
 /// The model's simplifications that show in its pictures, said on them (the 3D view, the
 /// exported PNG and every frame of a sequence): one string, to change with the model.
-pub const MODEL_NOTE: &str = "model: patella fixed to the femur · ligaments wrap over fitted cylinders, some still pass through bone";
+pub const MODEL_NOTE: &str =
+    "model: patella fixed to the femur · some ligament paths still pass through bone";
 
 /// Axis-aligned bounds in world mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
