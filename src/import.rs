@@ -5,9 +5,9 @@ use crate::anatomy::atlas::{apply_attachment_overrides, place_attachments};
 use crate::anatomy::frames::lateral_sign;
 use crate::anatomy::landmarks::{LANDMARK_NAMES, ShaftEnd, detect_landmarks_given, shaft_axis};
 use crate::anatomy::side::detect_side;
-use crate::anatomy::wrapping::{SWEEP_DEG, fit_wraps};
 use crate::imaging::surface::{IsoSurfaceParams, LabelExtent, label_extents, label_isosurface};
 use crate::imaging::{LabelVolume, nrrd};
+use crate::mechanics::wrap_fit::{SWEEP_DEG, fit_wraps};
 use crate::mesh::remesh::{
     connected_components, isotropic_remesh, taubin_smooth, triangle_quality_stats,
 };

@@ -340,10 +340,20 @@ fn mcl_group_checkbox_hides_all_five_bundles() {
         );
     }
     assert!(state.ligament_visible[state.ligament_index("LCL").unwrap()]);
-    // A hidden ligament draws nothing.
+    // A hidden ligament draws nothing: every segment of the five (a wrapped path is many),
+    // and only theirs.
     let frame = state.frame_state();
+    let mcl: Vec<usize> = ["dMCLa", "dMCLp", "oMCLa", "oMCLp", "sMCL"]
+        .map(|n| state.ligament_index(n).unwrap())
+        .to_vec();
+    for line in &frame.ligaments {
+        assert_eq!(line.visible, !mcl.contains(&line.ligament), "{line:?}");
+    }
     let hidden = frame.ligaments.iter().filter(|l| !l.visible).count();
-    assert_eq!(hidden, 5, "one straight segment per MCL bundle");
+    assert!(
+        hidden > 5,
+        "the wrapped sMCL is drawn as several segments: {hidden}"
+    );
 }
 
 #[test]

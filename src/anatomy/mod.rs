@@ -1,6 +1,6 @@
 //! Anatomy from the meshes: which knee it is ([`side`]), the landmarks and bone frames
 //! ([`landmarks`], [`frames`]), the Grood & Suntay joint coordinates ([`jcs`]) and the
-//! ligament attachments ([`atlas`]) and the surfaces their paths wrap over ([`wrapping`]).
+//! ligament attachments ([`atlas`]).
 
 pub mod atlas;
 pub mod frames;
@@ -8,4 +8,3 @@ pub mod jcs;
 pub mod landmarks;
 pub mod plates;
 pub mod side;
-pub mod wrapping;

@@ -26,7 +26,7 @@
 //! puts on a body is its tension along the first and last free segments (the envelope
 //! theorem): the tibia is pulled along the segment that leaves its last femur-fixed point.
 
-use crate::model::{Body, Ligament, ModelFile};
+use crate::model::{Body, Ligament, ModelFile, WrapSurface};
 use crate::state::BodyPoses;
 use crate::{Error, Result};
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
@@ -63,6 +63,15 @@ impl Cylinder {
             axis,
             radius_mm,
         })
+    }
+
+    /// A model's wrap surface, in model coordinates.
+    pub fn of(surface: &WrapSurface) -> Result<Self> {
+        Cylinder::new(
+            surface.centre_mm.into(),
+            surface.axis.into(),
+            surface.radius_mm,
+        )
     }
 
     /// The cylinder carried by the rigid motion `pose`.
@@ -296,20 +305,11 @@ impl BundlePath {
             (Body::Tibia | Body::Fibula, Body::Femur) => (last, first),
             _ => crate::bail!("it must join the femur to the tibia or fibula"),
         };
-        let mut chain = Vec::with_capacity(ligament.wrap.len());
-        let mut on_femur = 0;
-        for name in &ligament.wrap {
-            let surface = file.wrap_surface(name).ok_or_else(|| {
-                Error::invalid(format!("wrap '{name}': no [[wraps]] of that name"))
-            })?;
-            if surface.body == Body::Femur {
-                if on_femur < chain.len() {
-                    crate::bail!("wrap '{name}' is on the femur but listed after a tibial one");
-                }
-                on_femur += 1;
-            }
-            chain.push(surface.cylinder()?);
-        }
+        let (surfaces, on_femur) = file.wrap_chain(ligament)?;
+        let chain = surfaces
+            .into_iter()
+            .map(Cylinder::of)
+            .collect::<Result<Vec<_>>>()?;
         Ok(Some(BundlePath {
             femur_point_mm: Point3::from(femoral.position_mm),
             tibia_point_mm: Point3::from(tibial.position_mm),

@@ -205,15 +205,6 @@ pub const WRAP_RADIUS_RANGE: PhysicalRange = PhysicalRange {
 };
 
 impl WrapSurface {
-    /// The surface as the mechanics use it, in model coordinates.
-    pub fn cylinder(&self) -> Result<crate::mechanics::wrap::Cylinder> {
-        crate::mechanics::wrap::Cylinder::new(
-            self.centre_mm.into(),
-            self.axis.into(),
-            self.radius_mm,
-        )
-    }
-
     /// A finite centre, a unit axis and a radius in [`WRAP_RADIUS_RANGE`].
     pub fn validate(&self) -> Result<()> {
         if !self.centre_mm.iter().all(|v| v.is_finite()) {
@@ -680,14 +671,33 @@ impl ModelFile {
         self.wraps.iter().find(|w| w.name == name)
     }
 
-    /// A ligament's wraps exist, once each, femoral ones first.
-    fn check_wraps_of(&self, ligament: &Ligament) -> Result<()> {
+    /// The wrap surfaces `ligament` names, in its order, and how many of them (the first)
+    /// are on the femur: each must exist, once, femoral ones first.
+    pub fn wrap_chain(&self, ligament: &Ligament) -> Result<(Vec<&WrapSurface>, usize)> {
+        let mut chain = Vec::with_capacity(ligament.wrap.len());
+        let mut on_femur = 0;
         for (i, name) in ligament.wrap.iter().enumerate() {
             if ligament.wrap[..i].contains(name) {
                 crate::bail!("wrap '{name}' is listed twice");
             }
+            let Some(surface) = self.wrap_surface(name) else {
+                crate::bail!("wrap '{name}': no [[wraps]] of that name");
+            };
+            if surface.body == Body::Femur {
+                if on_femur < chain.len() {
+                    crate::bail!("wrap '{name}' is on the femur but listed after a tibial one");
+                }
+                on_femur += 1;
+            }
+            chain.push(surface);
         }
-        crate::mechanics::wrap::BundlePath::of(self, ligament).map(|_| ())
+        if !chain.is_empty() && ligament.path.len() != 2 {
+            crate::bail!(
+                "only a two-point path can wrap (this one has {} points)",
+                ligament.path.len()
+            );
+        }
+        Ok((chain, on_femur))
     }
 
     /// What [`ModelFile::parse`] checks: schema version, required structures, landmark and
@@ -765,7 +775,8 @@ impl ModelFile {
             }
             lig.validate()
                 .map_err(|e| Error::invalid(format!("{item}: {e}")))?;
-            self.check_wraps_of(lig)
+            self.wrap_chain(lig)
+                .map(|_| ())
                 .map_err(|e| Error::invalid(format!("{item}: {e}")))?;
         }
         // The ranges first: they name the field (and imply what `validate` checks).

@@ -133,7 +133,7 @@ pub struct ThroughBone {
 }
 
 /// Paths are straight or wrapped over the surfaces the import fitted to the bones
-/// (`src/anatomy/wrapping.rs`), which do not clear every bone everywhere: the bundles that
+/// (`src/mechanics/wrap_fit.rs`), which do not clear every bone everywhere: the bundles that
 /// pass more than [`THROUGH_BONE_MM`] through bone at some state, worst first, so that their
 /// lengths, strains and lines of action are read with care.
 pub fn paths_through_bone(trajectory: &Trajectory) -> Vec<ThroughBone> {

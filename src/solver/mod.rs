@@ -37,7 +37,9 @@ use crate::state::BodyPoses;
 use crate::state::{ContactSummary, ExternalLoad, LigamentSample, ModelFrames, PlateFields, State};
 use crate::structures::Structure;
 use crate::{Error, Result, bail};
-use nalgebra::{Isometry3, Matrix5, Point3, SMatrix, Vector3, Vector5, Vector6};
+use nalgebra::{
+    Isometry3, Matrix5, Point3, SMatrix, Translation3, UnitQuaternion, Vector3, Vector5, Vector6,
+};
 
 /// The five free coordinates: abduction (rad), external rotation (rad), S1, S2, S3 (mm).
 pub type Free = Vector5<f64>;
@@ -238,6 +240,15 @@ pub fn free_of(c: &JointCoordinates) -> Free {
     Free::new(c.abduction, c.external_rotation, c.s1_mm, c.s2_mm, c.s3_mm)
 }
 
+/// The femur turned about its anatomical X axis through its origin by `turn` (rad) from its
+/// imaged pose, the tibia fixed: the hinge of the solver's flexion (paper Figure 5b).
+fn femur_hinged(femur: &crate::anatomy::frames::BoneFrame, turn: f64) -> Isometry3<f64> {
+    let axis = nalgebra::Unit::new_normalize(femur.axis_x());
+    Translation3::from(femur.origin.coords)
+        * UnitQuaternion::from_axis_angle(&axis, turn)
+        * Translation3::from(-femur.origin.coords)
+}
+
 impl KneeSystem {
     /// The solver's view of `model`: straight two-point ligaments (femur to tibia or fibula),
     /// the model's contact, slack lengths not yet set.
@@ -345,7 +356,7 @@ impl KneeSystem {
     pub fn femur_pose(&self, flexion: f64) -> Isometry3<f64> {
         // Flexion turns the tibia about −X_F relative to the femur (jcs table); a femur hinged
         // to the ground turns about +X_F instead, which leaves the tibia where it hangs.
-        crate::anatomy::wrapping::femur_hinged(&self.frames.femur, flexion - self.mri_flexion)
+        femur_hinged(&self.frames.femur, flexion - self.mri_flexion)
     }
 
     /// Both bodies' poses at `flexion` and free coordinates `x`.

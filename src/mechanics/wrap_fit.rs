@@ -23,15 +23,14 @@
 //! MCL over an ellipsoid on the proximal tibia, the posterior capsule over a cylinder on the
 //! femoral condyles), placed here from the bone surfaces of the scan itself.
 
-use super::frames::BoneFrame;
+use super::contact::CartilageSurface;
+use super::wrap::{BundlePath, Cylinder};
 use crate::Result;
-use crate::mechanics::contact::CartilageSurface;
-use crate::mechanics::wrap::BundlePath;
 use crate::mesh::TriMesh;
 use crate::model::{Body, ModelFile, PointSource, WrapSurface};
 use crate::state::BodyPoses;
 use crate::structures::Structure;
-use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Vector3};
 use std::collections::BTreeMap;
 
 /// Flexion angles at which the straight paths are tested, deg: the passive flexion's range
@@ -76,15 +75,6 @@ pub struct WrapFit {
     /// The same over the surface the bundle keeps (if any), mm.
     pub wrapped_inside_mm: f64,
     pub kept: bool,
-}
-
-/// The femur turned about its anatomical X axis through its origin by `turn` (rad) from its
-/// imaged pose, the tibia fixed: the hinge of the solver's flexion (paper Figure 5b).
-pub fn femur_hinged(femur: &BoneFrame, turn: f64) -> Isometry3<f64> {
-    let axis = nalgebra::Unit::new_normalize(femur.axis_x());
-    nalgebra::Translation3::from(femur.origin.coords)
-        * nalgebra::UnitQuaternion::from_axis_angle(&axis, turn)
-        * nalgebra::Translation3::from(-femur.origin.coords)
 }
 
 /// The bones as obstacles, in model coordinates.
@@ -188,7 +178,7 @@ pub fn fit_wraps(
                         )),
                     };
                     let path = BundlePath {
-                        chain: vec![surface.cylinder().expect("a fitted cylinder is valid")],
+                        chain: vec![Cylinder::of(&surface).expect("a fitted cylinder is valid")],
                         femoral: usize::from(body == Body::Femur),
                         ..straight.clone()
                     };
