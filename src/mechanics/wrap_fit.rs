@@ -94,16 +94,7 @@ impl Bones {
 
 /// Inside length of a polyline (world) in `body`'s bone at `poses`, mm.
 fn inside_mm(bones: &Bones, body: Body, poses: &BodyPoses, points: &[Point3<f64>]) -> f64 {
-    let pose = poses.of_body(body);
-    points
-        .windows(2)
-        .map(|w| {
-            bones.of(body).0.segment_inside_mm(
-                &pose.inverse_transform_point(&w[0]),
-                &pose.inverse_transform_point(&w[1]),
-            )
-        })
-        .sum()
+    bones.of(body).0.path_inside_mm(poses.of_body(body), points)
 }
 
 /// Fit wrap surfaces for every two-point bundle of `file` whose path crosses the femur or
@@ -177,16 +168,8 @@ pub fn fit_wraps(
                             structure_name(body)
                         )),
                     };
-                    let path = BundlePath {
-                        chain: vec![Cylinder::of(&surface).expect("a fitted cylinder is valid")],
-                        femoral: usize::from(body == Body::Femur),
-                        ..straight.clone()
-                    };
-                    let worst = poses
-                        .iter()
-                        .map(|(_, p)| inside_mm(&bones, body, p, &path.at(p).points()))
-                        .fold(0.0, f64::max);
-                    (worst, surface)
+                    let path = over(&straight, std::slice::from_ref(&surface));
+                    (worst_inside_mm(&bones, body, &path, poses), surface)
                 })
                 .min_by(|x, y| x.0.total_cmp(&y.0));
             if let Some((_, surface)) = best {
@@ -198,29 +181,21 @@ pub fn fit_wraps(
         }
         // The bundle with some of the fitted surfaces: the worst crossing of each bone over
         // the sweep.
-        let worst_with = |chosen: &[WrapSurface]| -> Result<Vec<f64>> {
-            let mut trial = file.clone();
-            trial.wraps.extend(chosen.iter().cloned());
-            trial.ligaments[i].wrap = chosen.iter().map(|s| s.name.clone()).collect();
-            let wrapped = BundlePath::of(&trial, &trial.ligaments[i])?.expect("two points");
-            Ok(crossings
+        let worst_with = |chosen: &[WrapSurface]| -> Vec<f64> {
+            let wrapped = over(&straight, chosen);
+            crossings
                 .iter()
-                .map(|(body, _, _)| {
-                    poses
-                        .iter()
-                        .map(|(_, p)| inside_mm(&bones, *body, p, &wrapped.at(p).points()))
-                        .fold(0.0, f64::max)
-                })
-                .collect())
+                .map(|(body, _, _)| worst_inside_mm(&bones, *body, &wrapped, poses))
+                .collect()
         };
         // A surface is kept if it halves its bone's worst crossing.
-        let worst = worst_with(&surfaces)?;
+        let worst = worst_with(&surfaces);
         for ((body, _, straight_mm), w) in crossings.iter().zip(&worst) {
             if *w > (1.0 - KEEP_SHARE) * straight_mm {
                 surfaces.retain(|s| s.body != *body);
             }
         }
-        let worst = worst_with(&surfaces)?;
+        let worst = worst_with(&surfaces);
         for ((body, deg, straight_mm), w) in crossings.into_iter().zip(worst) {
             fits.push(WrapFit {
                 ligament: name.clone(),
@@ -235,6 +210,31 @@ pub fn fit_wraps(
         file.wraps.extend(surfaces);
     }
     Ok(fits)
+}
+
+/// The bundle's straight path over `surfaces` (femoral ones first, as they are fitted).
+fn over(straight: &BundlePath, surfaces: &[WrapSurface]) -> BundlePath {
+    BundlePath {
+        chain: surfaces
+            .iter()
+            .map(|s| Cylinder::of(s).expect("a fitted cylinder is valid"))
+            .collect(),
+        femoral: surfaces.iter().filter(|s| s.body == Body::Femur).count(),
+        ..straight.clone()
+    }
+}
+
+/// The deepest crossing of `body`'s bone by `path` over the sweep's `poses`, mm.
+fn worst_inside_mm(
+    bones: &Bones,
+    body: Body,
+    path: &BundlePath,
+    poses: &[(f64, BodyPoses)],
+) -> f64 {
+    poses
+        .iter()
+        .map(|(_, p)| inside_mm(bones, body, p, &path.at(p).points()))
+        .fold(0.0, f64::max)
 }
 
 fn structure_name(body: Body) -> &'static str {

@@ -794,18 +794,7 @@ impl KneeSystem {
         let points = l.path.at(poses).points();
         self.bones
             .iter()
-            .map(|(body, surface)| {
-                let pose = poses.of_body(*body);
-                points
-                    .windows(2)
-                    .map(|w| {
-                        surface.segment_inside_mm(
-                            &pose.inverse_transform_point(&w[0]),
-                            &pose.inverse_transform_point(&w[1]),
-                        )
-                    })
-                    .sum::<f64>()
-            })
+            .map(|(body, surface)| surface.path_inside_mm(poses.of_body(*body), &points))
             .sum()
     }
 

@@ -225,6 +225,21 @@ impl CartilageSurface {
             .sum()
     }
 
+    /// How much of the polyline `points` (world mm) lies inside the surface carried by
+    /// `pose`, mm: [`CartilageSurface::segment_inside_mm`] of each segment in the surface's
+    /// own coordinates.
+    pub fn path_inside_mm(&self, pose: &Isometry3<f64>, points: &[Point3<f64>]) -> f64 {
+        points
+            .windows(2)
+            .map(|w| {
+                self.segment_inside_mm(
+                    &pose.inverse_transform_point(&w[0]),
+                    &pose.inverse_transform_point(&w[1]),
+                )
+            })
+            .sum()
+    }
+
     /// The pieces of the segment `a`→`b` inside the closed surface, as distances from `a`
     /// (mm), in order: see [`CartilageSurface::segment_inside_mm`].
     pub fn segment_inside_pieces(&self, a: &Point3<f64>, b: &Point3<f64>) -> Vec<(f64, f64)> {
